@@ -1,10 +1,12 @@
-"""Bench: highway env steps/s with random actions, one process vs ``n`` AsyncVectorEnv workers.
+"""Bench: highway env steps/s with random actions, one process vs ``n`` workers.
 
-    .venv/bin/python bench/highway.py [--steps 1500] [--n-envs 2] [--env-id shiftrl/Highway-cityway-v0]
+    .venv/bin/python bench/highway.py [--steps 3000] [--n-envs 2] [--env-id shiftrl/Highway-cityway-v0]
 
-Also reports the stock pandas Kinematics observation vs shiftrl's FastKinematicObservation (same output) in one
-process. Wall-clock figures are noisy on a shared machine, so the bench also reads the workers' CPU times and
-prints the speed-up they imply on otherwise idle cores. The last line (wall clock) is
+The parallel figure is :class:`shiftrl.envs.pool.EnvPool` (what ``HighwayConfig.n_envs > 1`` uses): each worker
+collects its share of the steps independently through :func:`shiftrl.data.collect`. For comparison the bench also
+measures Gymnasium's ``AsyncVectorEnv`` (lock-step: every vector step waits for the slowest sub-env) and the stock
+pandas Kinematics observation vs shiftrl's FastKinematicObservation (same output) in one process. Wall-clock figures
+are noisy on a shared machine, so the bench also reads the workers' CPU times. The last line (wall clock) is
 ``steps_per_s_1proc=<float> steps_per_s_parallel=<float> speedup=<float>`` (both with the default fast observation).
 """
 
@@ -19,6 +21,8 @@ import gymnasium as gym
 import numpy as np
 
 import shiftrl.envs  # noqa: F401  (registers the ids)
+from shiftrl.data import RandomPolicy, collect
+from shiftrl.envs.pool import EnvPool
 from shiftrl.envs.vector import make_vector_env
 
 
@@ -80,10 +84,29 @@ def steps_per_s_vector(
     return n_iters * n_envs / elapsed, worker_ms / n_iters * 1e3, parent_ms
 
 
+def steps_per_s_pool(
+    env_id: str, n_workers: int, n_steps: int, seed: int, config: dict[str, Any]
+) -> tuple[float, float]:
+    """``n_workers`` EnvPool workers collecting ``n_steps`` in total with a random policy.
+
+    Returns (steps/s, busiest worker's CPU ms per step of its share).
+    """
+    with EnvPool(env_id, n_workers, seed, {"config": config}) as pool:
+        policy = RandomPolicy(pool.single_action_space, np.random.default_rng(seed))
+        rng = np.random.default_rng(seed + 1)
+        collect(pool, policy, 20 * n_workers, rng)  # warm-up: worker imports, first-call caches
+        cpu0 = [_cpu_seconds(pid) for pid in pool.pids]
+        start = time.perf_counter()
+        data = collect(pool, policy, n_steps, rng)
+        elapsed = time.perf_counter() - start
+        worker_s = max(_cpu_seconds(p) - c for p, c in zip(pool.pids, cpu0, strict=True))
+    return len(data) / elapsed, worker_s / (n_steps / n_workers) * 1e3
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=1500, help="environment steps per measurement")
-    parser.add_argument("--n-envs", type=int, default=2, help="AsyncVectorEnv workers")
+    parser.add_argument("--steps", type=int, default=3000, help="environment steps per measurement")
+    parser.add_argument("--n-envs", type=int, default=2, help="worker processes")
     parser.add_argument("--env-id", default="shiftrl/Highway-cityway-v0")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
@@ -96,21 +119,19 @@ def main() -> None:
         f"1 process, FastKinematicObservation:            {one:8.1f} steps/s  ({one_ms:.2f} ms CPU/step, "
         f"{pandas_ms / one_ms:.2f}x less CPU)"
     )
-    par, worker_ms, parent_ms = steps_per_s_vector(
+    vec, worker_ms, parent_ms = steps_per_s_vector(
         args.env_id, args.n_envs, args.steps, args.seed, {"fast_observation": True}
     )
-    print(f"{args.n_envs} AsyncVectorEnv workers, fast observation:  {par:8.1f} steps/s  ({par / one:.2f}x)")
-    # Contention-free projection (CPU times exclude waiting for cores taken by other jobs): on an otherwise idle
-    # machine a vector step takes the busiest worker's CPU time, or all processes' CPU spread over the cores.
-    cores = os.cpu_count() or 1
-    step_ms = max(worker_ms, parent_ms, (args.n_envs * worker_ms + parent_ms) / cores)
-    projected = args.n_envs * one_ms / step_ms
     print(
-        f"CPU per step: busiest worker {worker_ms:.2f} ms per sub-env step, parent {parent_ms:.2f} ms per vector "
-        f"step, vs {one_ms:.2f} ms in 1 process -> projected speedup {projected:.2f}x on {cores} idle cores "
-        f"(load average now {os.getloadavg()[0]:.2f})"
+        f"{args.n_envs} AsyncVectorEnv workers (lock-step):     {vec:8.1f} steps/s  ({vec / one:.2f}x; busiest "
+        f"worker {worker_ms:.2f} ms CPU per sub-env step, parent {parent_ms:.2f} ms per vector step)"
     )
-    print(f"{args.n_envs} workers vs 1 process with the stock observation: {par / pandas_obs:.2f}x")
+    par, pool_ms = steps_per_s_pool(args.env_id, args.n_envs, args.steps, args.seed, {"fast_observation": True})
+    print(
+        f"{args.n_envs} EnvPool workers (independent):       {par:8.1f} steps/s  ({par / one:.2f}x; busiest "
+        f"worker {pool_ms:.2f} ms CPU per step; load average now {os.getloadavg()[0]:.2f})"
+    )
+    print(f"{args.n_envs} EnvPool workers vs 1 process with the stock observation: {par / pandas_obs:.2f}x")
     print(f"steps_per_s_1proc={one:.1f} steps_per_s_parallel={par:.1f} speedup={par / one:.3f}")
 
 

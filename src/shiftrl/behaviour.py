@@ -110,6 +110,28 @@ class GraphBehaviourPolicy:
         """Forget the episodes in progress (call when the environments are reset from outside)."""
         self._episodes = None
 
+    # ---------------------------------------------------------------- copies in worker processes
+    def reseed(self, rng: np.random.Generator) -> None:
+        """Draw ties and sampled updates from a child of ``rng``, and reseed the fallback policy if it can be.
+
+        :class:`~shiftrl.envs.pool.EnvPool` calls this on each worker's copy so that copies draw differently.
+        """
+        own, fallback = rng.spawn(2)
+        self.rng = own
+        reseed = getattr(self.fallback_policy, "reseed", None)
+        if callable(reseed):
+            reseed(fallback)
+        self.reset_episodes()
+
+    def counters(self) -> dict[str, int]:
+        """The step counters, for summing a worker copy's back into this policy (:meth:`add_counters`)."""
+        return {"n_steps": self._n_steps, "n_graph_steps": self._n_graph_steps}
+
+    def add_counters(self, counters: dict[str, int]) -> None:
+        """Add a worker copy's :meth:`counters` to this policy's (so :attr:`hit_rate` covers every worker)."""
+        self._n_steps += int(counters["n_steps"])
+        self._n_graph_steps += int(counters["n_graph_steps"])
+
     # ---------------------------------------------------------------- acting
     def _keys(self, observations: np.ndarray) -> np.ndarray:
         keys = np.asarray(self.embedding.keys(observations))

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 
 from shiftrl.data.collect import Policy
+
+if TYPE_CHECKING:
+    from shiftrl.envs.pool import EnvPool
 
 __all__ = ["EvalResult", "evaluate"]
 
@@ -39,7 +42,7 @@ class EvalResult:
 
 
 def evaluate(
-    env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any],
+    env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | EnvPool,
     policy: Policy,
     n_episodes: int,
     rng: np.random.Generator,
@@ -50,10 +53,16 @@ def evaluate(
 
     With ``B`` sub-environments, sub-environment ``i`` runs a fixed quota of episodes (``n // B``, one more for the
     first ``n % B``). A fixed quota matters: keeping "the first n episodes to finish" would favour short episodes,
-    and in driving tasks short episodes are the crashes.
+    and in driving tasks short episodes are the crashes. An :class:`~shiftrl.envs.pool.EnvPool` gives the same
+    quotas to its workers, which run them independently with copies of ``policy``.
     """
     if n_episodes <= 0:
         raise ValueError(f"evaluate: n_episodes must be positive, got {n_episodes}")
+    from shiftrl.envs.pool import EnvPool  # lazy: the pool module imports this one in its workers
+
+    if isinstance(env, EnvPool):
+        result: EvalResult = env.evaluate(policy, n_episodes, rng, collision_key, max_steps)
+        return result
     vector = isinstance(env, gym.vector.VectorEnv)
     b = env.num_envs if isinstance(env, gym.vector.VectorEnv) else 1
     quota = np.full(b, n_episodes // b) + (np.arange(b) < n_episodes % b)

@@ -18,6 +18,7 @@ import numpy as np
 from shiftrl.behaviour import GraphBehaviourPolicy
 from shiftrl.classifiers import ClassifierConfig, DomainClassifier
 from shiftrl.data import Policy, TransitionDataset, collect
+from shiftrl.envs.pool import EnvPool
 from shiftrl.evaluation import evaluate
 from shiftrl.graph import ActionEmbedding, Embedding, GraphConfig, TransitionGraph
 from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
@@ -166,12 +167,12 @@ def compose_training_data(
     return TransitionDataset.concat_all(parts)
 
 
-def _make_env(env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | str) -> Any:
+def _make_env(env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | EnvPool | str) -> Any:
     return gym.make(env) if isinstance(env, str) else env
 
 
 def _spaces(env: Any) -> tuple[gym.spaces.Space[Any], gym.spaces.Space[Any]]:
-    if isinstance(env, gym.vector.VectorEnv):
+    if isinstance(env, gym.vector.VectorEnv | EnvPool):
         return env.single_observation_space, env.single_action_space
     return env.observation_space, env.action_space
 
@@ -179,12 +180,12 @@ def _spaces(env: Any) -> tuple[gym.spaces.Space[Any], gym.spaces.Space[Any]]:
 # -------------------------------------------------------------------------------------------- Algorithm 2
 def run_transfer(
     source: TransitionDataset | Any,
-    target_env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | str,
+    target_env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | EnvPool | str,
     initial_target: TransitionDataset,
     config: TransferConfig,
     seed: int,
     *,
-    eval_env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | str | None = None,
+    eval_env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | EnvPool | str | None = None,
     embedding: Embedding | None = None,
     action_embedding: ActionEmbedding | None = None,
     on_iteration: Callable[[dict[str, Any]], None] | None = None,

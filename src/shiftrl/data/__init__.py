@@ -1,6 +1,6 @@
 """Transition data: the dataset type, collection from environments, ``.npz`` and Minari I/O."""
 
-from shiftrl.data.collect import ObservingPolicy, Policy, RandomPolicy, collect, scalar_info_keys
+from shiftrl.data.collect import ObservingPolicy, Policy, RandomPolicy, ReseedablePolicy, collect, scalar_info_keys
 from shiftrl.data.dataset import FORMAT_VERSION, TransitionDataset
 
 __all__ = [
@@ -8,6 +8,7 @@ __all__ = [
     "ObservingPolicy",
     "Policy",
     "RandomPolicy",
+    "ReseedablePolicy",
     "TransitionDataset",
     "collect",
     "scalar_info_keys",

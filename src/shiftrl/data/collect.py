@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
 
 from shiftrl.data.dataset import TransitionDataset
 
-__all__ = ["ObservingPolicy", "Policy", "RandomPolicy", "collect", "scalar_info_keys"]
+if TYPE_CHECKING:
+    from shiftrl.envs.pool import EnvPool
+
+__all__ = ["ObservingPolicy", "Policy", "RandomPolicy", "ReseedablePolicy", "collect", "scalar_info_keys"]
 
 
 @runtime_checkable
@@ -35,6 +38,17 @@ class ObservingPolicy(Policy, Protocol):
     ) -> None: ...
 
 
+@runtime_checkable
+class ReseedablePolicy(Policy, Protocol):
+    """A stochastic policy whose random draws can be redirected to another generator.
+
+    :class:`~shiftrl.envs.pool.EnvPool` ships a pickled copy of the policy to every worker; without a reseed each
+    copy would repeat the same draws.
+    """
+
+    def reseed(self, rng: np.random.Generator, /) -> None: ...
+
+
 class RandomPolicy:
     """Uniformly random actions from ``action_space``, drawn from an explicit generator."""
 
@@ -42,6 +56,10 @@ class RandomPolicy:
         if not isinstance(action_space, gym.spaces.Discrete | gym.spaces.Box):
             raise TypeError(f"RandomPolicy: expected a Discrete or Box space, got {type(action_space).__name__}")
         self.action_space = action_space
+        self.rng = rng
+
+    def reseed(self, rng: np.random.Generator) -> None:
+        """Draw from ``rng`` from now on."""
         self.rng = rng
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
@@ -69,7 +87,7 @@ def _seed(rng: np.random.Generator) -> int:
 
 
 def collect(
-    env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any],
+    env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | EnvPool,
     policy: Policy,
     n_steps: int,
     rng: np.random.Generator,
@@ -86,9 +104,16 @@ def collect(
     episode id (episodes of different sub-environments never share one). If ``policy`` has an ``observe``
     method it is called after every step with the batched transition.
     The budget may cut the last episodes short: those transitions are neither terminated nor truncated.
+    ``env`` may also be an :class:`~shiftrl.envs.pool.EnvPool`: its workers then collect their shares of
+    ``n_steps`` independently, each with a copy of ``policy`` (``progress`` is not shown then).
     """
     if n_steps <= 0:
         raise ValueError(f"collect: n_steps must be positive, got {n_steps}")
+    from shiftrl.envs.pool import EnvPool  # lazy: the pool module imports this one in its workers
+
+    if isinstance(env, EnvPool):
+        data: TransitionDataset = env.collect(policy, n_steps, rng, info_keys)
+        return data
     vector = isinstance(env, gym.vector.VectorEnv)
     n_envs = env.num_envs if isinstance(env, gym.vector.VectorEnv) else 1
     if vector:

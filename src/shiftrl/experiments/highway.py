@@ -17,9 +17,10 @@ Metrics as Figure 4: per iteration the evaluation return of the deterministic po
 (``collisions``, ``collisions_cumulative``); for ours also the graph hit rate (the fraction of collection steps
 whose φ(s) the graph knew).
 
-Parallelism: the runner executes one run per core; inside a run the target environment is a
-:func:`~shiftrl.envs.vector.make_vector_env` with ``n_envs`` copies (default 1: a ``SyncVectorEnv`` in the run's
-own process, so a sweep never oversubscribes the cores; raise it only when there are fewer runs than cores).
+Parallelism: the runner executes one run per core; inside a run the target environment is one in-process copy
+(``n_envs = 1``, the default, so a sweep never oversubscribes the cores) or an :class:`~shiftrl.envs.pool.EnvPool`
+of ``n_envs`` worker processes that collect and evaluate their shares independently (for a single run on an
+otherwise idle machine).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from shiftrl.classifiers import ClassifierConfig
 from shiftrl.config import config_id, to_dict
 from shiftrl.data import RandomPolicy, TransitionDataset, collect
 from shiftrl.envs.highway import kinematics_features
+from shiftrl.envs.pool import EnvPool
 from shiftrl.envs.vector import make_vector_env
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
@@ -156,8 +158,9 @@ class HighwayConfig:
     n_initial_target: int = 10_000
     """Initial city-way transitions from a uniformly random policy (§5.2: 10k)."""
     n_envs: int = 1
-    """Target environment copies per run for collection and evaluation; > 1 steps them in worker processes
-    (AsyncVectorEnv). Keep 1 when a sweep already runs one run per core."""
+    """Target environment copies per run for collection and evaluation; > 1 runs them in that many worker
+    processes (EnvPool), each collecting / evaluating its share with a copy of the policy. Keep 1 when a sweep
+    already runs one run per core."""
     transfer: TransferConfig = field(default_factory=lambda: TransferConfig(collision_key="crashed"))
     """Algorithm 2: method, iterations × extra interactions, learner, classifiers, graph (φ: K-bins of
     ``kinematics_features`` with ``graph.n_bins``/``graph.bins_strategy``; ``graph.bins_features`` indexes those
@@ -310,12 +313,16 @@ def _streams(seed: int) -> list[np.random.Generator]:
     return [np.random.default_rng(s) for s in np.random.SeedSequence([seed, 0x41647]).spawn(2)]
 
 
-def _target_env(config: HighwayConfig, seed: int) -> gym.vector.VectorEnv[Any, Any, Any]:
+def _target_env(config: HighwayConfig, seed: int) -> gym.vector.VectorEnv[Any, Any, Any] | EnvPool:
     kwargs = {"config": config.domains.env_config("cityway")}
-    return make_vector_env(TARGET_ENV_ID, config.n_envs, seed, kwargs, asynchronous=config.n_envs > 1)
+    if config.n_envs > 1:
+        return EnvPool(TARGET_ENV_ID, config.n_envs, seed, kwargs)
+    return make_vector_env(TARGET_ENV_ID, 1, seed, kwargs, asynchronous=False)
 
 
-def make_target_data(config: HighwayConfig, seed: int, env: gym.vector.VectorEnv[Any, Any, Any]) -> TransitionDataset:
+def make_target_data(
+    config: HighwayConfig, seed: int, env: gym.vector.VectorEnv[Any, Any, Any] | EnvPool
+) -> TransitionDataset:
     """The initial target dataset of a seed: a uniformly random policy in the city way (``env``)."""
     rng_env, rng_policy = _streams(seed)
     policy = RandomPolicy(env.single_action_space, rng_policy)

@@ -30,6 +30,7 @@ __all__ = [
     "ActionSpec",
     "Batch",
     "LearnerBase",
+    "LearnerPolicy",
     "OfflineLearner",
     "TensorData",
     "action_spec",
@@ -246,6 +247,27 @@ def seeded_init(seed: int) -> Iterator[None]:
 
 
 # ------------------------------------------------------------------------------------------------ base
+class LearnerPolicy:
+    """The :class:`shiftrl.data.Policy` of :meth:`LearnerBase.as_policy`: ``learner.act`` with fixed arguments.
+
+    A class rather than a closure so that it pickles (with the learner's weights at that moment) to the workers
+    of :class:`~shiftrl.envs.pool.EnvPool`; in this process it always acts with the learner's *current* weights.
+    """
+
+    def __init__(self, learner: LearnerBase, deterministic: bool, rng: np.random.Generator | None) -> None:
+        self.learner = learner
+        self.deterministic = deterministic
+        self.rng = rng
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        return self.learner.act(observations, deterministic=self.deterministic, rng=self.rng)
+
+    def reseed(self, rng: np.random.Generator) -> None:
+        """Draw the sampling noise from ``rng`` from now on (a deterministic policy draws nothing)."""
+        self.rng = rng
+
+    def __repr__(self) -> str:
+        return f"LearnerPolicy({type(self.learner).__name__}, deterministic={self.deterministic})"
 
 
 class LearnerBase(ABC):
@@ -481,18 +503,11 @@ class LearnerBase(ABC):
         clipped: np.ndarray = np.clip(actions, self.spec.low, self.spec.high).astype(np.float32)
         return clipped
 
-    def as_policy(
-        self, deterministic: bool = True, rng: np.random.Generator | None = None
-    ) -> Callable[[np.ndarray], np.ndarray]:
+    def as_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None) -> LearnerPolicy:
         """A policy callable (batch → batch) that always uses this learner's *current* weights."""
         if not deterministic and not isinstance(rng, np.random.Generator):
             raise ValueError(f"{type(self).__name__}.as_policy: deterministic=False needs an np.random.Generator rng")
-
-        def policy(observations: np.ndarray) -> np.ndarray:
-            return self.act(observations, deterministic=deterministic, rng=rng)
-
-        policy.__qualname__ = f"{type(self).__name__}.policy"
-        return policy
+        return LearnerPolicy(self, deterministic, rng)
 
     # ----------------------------------------------------------------- helpers for subclasses
     def _to_unit_actions(self, actions: torch.Tensor) -> torch.Tensor:
