@@ -87,9 +87,7 @@ def test_run_transfer_accepts_a_pool_and_is_reproducible() -> None:
     records = []
     for _ in range(2):
         with EnvPool(GRID, 2, seed=0, env_kwargs={"layout": "paper:target"}) as p:
-            records.append(
-                run_transfer(make_source_data(smoke, 0), p, make_target_data(smoke, 0), cfg, seed=1).record
-            )
+            records.append(run_transfer(make_source_data(smoke, 0), p, make_target_data(smoke, 0), cfg, seed=1).record)
     assert json.dumps(records[0], sort_keys=True) == json.dumps(records[1], sort_keys=True)
     assert records[0]["target_interactions"] == cfg.iterations * cfg.steps_per_iteration
     assert all(0.0 <= it["graph_hit_rate"] <= 1.0 for it in records[0]["iterations"][1:])
