@@ -124,6 +124,34 @@ def test_sampled_and_visited_updates_run_every_step() -> None:
     assert g2.q_values(5)[0] == 0.0  # left at its initial 0
 
 
+@pytest.mark.parametrize("override", [True, False])
+def test_bumping_into_a_door_closed_in_the_target_turns_the_policy_away(override: bool) -> None:
+    # Source: s0 --a0--> s1 (a door) 10 times, s1 --a0--> +10 terminal; s0 --a1--> +1 terminal (the detour).
+    # In the target the door is closed: a0 at s0 bumps into the wall (s0 → s0). Every bump is observed online.
+    g = TransitionGraph(
+        GraphConfig(alpha=0.0, gamma=0.9, target_overrides_source=override), embedding=IdentityEmbedding()
+    )
+    for tr in [(0, 0, 0.0, 1, False)] * 10 + [(1, 0, 10.0, 2, True), (0, 1, 1.0, 3, True)]:
+        g.add(*tr, target=False)
+    g.solve()
+    policy = GraphBehaviourPolicy(g, None, Recorder(0), np.random.default_rng(0))
+    bumps = 0
+    while bumps < 60 and policy(obs(0))[0] == 0:
+        policy.observe(obs(0), np.array([0]), np.array([0.0]), obs(0), np.array([False]), np.array([False]))
+        bumps += 1
+    table = g.edge_table()
+    door, bump = table["next_keys"] == 1, (table["keys"] == 0) & (table["next_keys"] == 0)
+    assert table["target_counts"][door | bump].tolist() == [0, bumps]  # online transitions are target ones
+    if override:
+        # p̂(door) = 0 from the first bump; each step's backup of the visited pair then makes Q(s0, a0) = γ V(s0),
+        # which decays from 9 until it drops below Q(s0, a1) = 1: 0.9^20 · 9 > 1 > 0.9^21 · 9.
+        assert table["probs"][door | bump].tolist() == [0.0, 1.0]
+        assert bumps == 21
+    else:
+        # Eq. 6 as printed: after 60 bumps p̂(door) = 10/70 still keeps Q(s0, a0) ≈ 5.7 > 1, the measured failure.
+        assert bumps == 60 and table["probs"][door].tolist() == [pytest.approx(10 / 70)]
+
+
 def test_continuous_actions_decode_to_data_actions() -> None:
     data_actions = np.array([[0.9, -0.9], [0.8, -0.7], [-0.9, 0.9]], dtype=np.float32)
     ae = ActionEmbedding(n_bins=2).fit(data_actions)

@@ -24,6 +24,7 @@ from shiftrl.graph import (
     bellman_backup,
     embedding_from_state_dict,
     empirical_dynamics,
+    empirical_dynamics_target_first,
     intrinsic_reward,
     state_values,
 )
@@ -33,25 +34,43 @@ Transition = tuple[int, int, float, int, bool]  # (key, action, reward, next_key
 
 # ------------------------------------------------------------------ a plain, obviously-correct reference
 def reference_q(
-    transitions: Sequence[Transition], gamma: float, alpha: float, leaf: float, sweeps: int
+    transitions: Sequence[Transition],
+    gamma: float,
+    alpha: float,
+    leaf: float,
+    sweeps: int,
+    targets: Sequence[bool] | None = None,
+    override: bool = True,
 ) -> dict[tuple[int, int], float]:
-    """``sweeps`` synchronous sweeps of eq. 8 from Q = 0, with dicts and loops only."""
+    """``sweeps`` synchronous sweeps of eq. 8 from Q = 0, with dicts and loops only.
+
+    ``targets[i]``: whether transition ``i`` is a target one (default: all are). With ``override``, a pair with any
+    target transition takes ``p̂`` from its target transitions alone.
+    """
+    targets = [True] * len(transitions) if targets is None else list(targets)
     count: dict[tuple[int, int, int, bool], int] = {}
+    tcount: dict[tuple[int, int, int, bool], int] = {}
     rsum: dict[tuple[int, int, int, bool], float] = {}
     arrivals: dict[int, int] = {}
     states: set[int] = set()
-    for s, a, r, s2, t in transitions:
+    for (s, a, r, s2, t), is_target in zip(transitions, targets, strict=True):
         count[(s, a, s2, t)] = count.get((s, a, s2, t), 0) + 1
+        tcount[(s, a, s2, t)] = tcount.get((s, a, s2, t), 0) + int(is_target)
         rsum[(s, a, s2, t)] = rsum.get((s, a, s2, t), 0.0) + r
         arrivals[s2] = arrivals.get(s2, 0) + 1
         states.update((s, s2))
     total = len(transitions)
     pair_total: dict[tuple[int, int], int] = {}
-    for (s, a, _, _), n in count.items():
+    pair_target: dict[tuple[int, int], int] = {}
+    for (s, a, s2, t), n in count.items():
         pair_total[(s, a)] = pair_total.get((s, a), 0) + n
+        pair_target[(s, a)] = pair_target.get((s, a), 0) + tcount[(s, a, s2, t)]
     outcomes: dict[tuple[int, int], list[tuple[int, bool, float, float]]] = {}
     for (s, a, s2, t), n in count.items():
-        p = n / pair_total[(s, a)]
+        if override and pair_target[(s, a)] > 0:
+            p = tcount[(s, a, s2, t)] / pair_target[(s, a)]
+        else:
+            p = n / pair_total[(s, a)]
         r_hat = rsum[(s, a, s2, t)] / n + alpha * math.sqrt(total) / (1 + arrivals[s2])
         outcomes.setdefault((s, a), []).append((s2, t, p, r_hat))
     q = {sa: 0.0 for sa in outcomes}
@@ -67,11 +86,21 @@ def reference_q(
     return q
 
 
-def build(transitions: Sequence[Transition], config: GraphConfig = GraphConfig()) -> TransitionGraph:
+def build(
+    transitions: Sequence[Transition], config: GraphConfig = GraphConfig(), targets: Sequence[bool] | None = None
+) -> TransitionGraph:
     g = TransitionGraph(config)
     if transitions:
         k, a, r, nk, t = (np.array(c) for c in zip(*transitions, strict=True))
-        g.add_many(k.astype(np.int64), a.astype(np.int64), r.astype(np.float64), nk.astype(np.int64), t.astype(bool))
+        is_target = np.ones(len(transitions), dtype=bool) if targets is None else np.array(targets, dtype=bool)
+        g.add_many(
+            k.astype(np.int64),
+            a.astype(np.int64),
+            r.astype(np.float64),
+            nk.astype(np.int64),
+            t.astype(bool),
+            target=is_target,
+        )
     return g
 
 
@@ -83,6 +112,21 @@ def all_q(g: TransitionGraph) -> dict[tuple[int, int], float]:
 def test_empirical_dynamics_by_hand() -> None:
     p = empirical_dynamics(np.array([2, 1, 3, 1]), np.array([0, 0, 1, 2]), 3)
     np.testing.assert_allclose(p, [2 / 3, 1 / 3, 1.0, 1.0], rtol=0, atol=1e-15)
+
+
+def test_empirical_dynamics_target_first_by_hand() -> None:
+    # pair 0: source-only (3, 1) → eq. 6; pair 1: door 10 source + self-loop 1 target → (0, 1);
+    # pair 2: target (2 of 4, 1 of 1) and a source-only edge → 2/3, 1/3, 0; pair 3: all target (1, 3) → eq. 6.
+    counts = np.array([3, 1, 10, 1, 4, 1, 5, 1, 3])
+    target = np.array([0, 0, 0, 1, 2, 1, 0, 1, 3])
+    edge_sa = np.array([0, 0, 1, 1, 2, 2, 2, 3, 3])
+    p = empirical_dynamics_target_first(counts, target, edge_sa, 4)
+    expected = [3 / 4, 1 / 4, 0.0, 1.0, 2 / 3, 1 / 3, 0.0, 1 / 4, 3 / 4]
+    np.testing.assert_allclose(p, expected, rtol=0, atol=1e-15)
+    # no target counts at all: exactly eq. 6
+    np.testing.assert_array_equal(
+        empirical_dynamics_target_first(counts, np.zeros(9), edge_sa, 4), empirical_dynamics(counts, edge_sa, 4)
+    )
 
 
 def test_intrinsic_reward_by_hand_on_three_states() -> None:
@@ -163,6 +207,48 @@ def test_unseen_action_is_never_selected() -> None:
     np.testing.assert_array_equal(g.contains(np.array([4, 5, 42])), [True, True, False])
 
 
+# s0 --a0--> s1 (the door) seen 10 times in the source; the target bumped into the closed door once (s0 → s0).
+# s1 --a0--> goal (+10, terminal); s0 --a1--> +1 (terminal), the safe detour.
+DOOR: list[Transition] = [(0, 0, 0.0, 1, False)] * 10 + [
+    (0, 0, 0.0, 0, False),
+    (1, 0, 10.0, 2, True),
+    (0, 1, 1.0, 3, True),
+]
+DOOR_TARGETS = [False] * 10 + [True, False, False]
+
+
+@pytest.mark.parametrize("override", [True, False])
+def test_target_counts_override_source_counts_through_a_closed_door(override: bool) -> None:
+    g = build(DOOR, GraphConfig(alpha=0.0, gamma=0.9, solve_tol=1e-13, target_overrides_source=override), DOOR_TARGETS)
+    table = g.edge_table()
+    door = (table["keys"] == 0) & (table["actions"] == 0) & (table["next_keys"] == 1)
+    bump = (table["keys"] == 0) & (table["actions"] == 0) & (table["next_keys"] == 0)
+    assert (table["counts"][door], table["target_counts"][door]) == (10, 0)
+    assert (table["counts"][bump], table["target_counts"][bump]) == (1, 1)
+    g.solve()
+    actions, found = g.greedy_actions(np.zeros(20, dtype=np.int64), np.random.default_rng(0))
+    assert found.all()
+    if override:
+        np.testing.assert_array_equal(table["probs"][door | bump], [0.0, 1.0])  # the target's bump is the evidence
+        assert g.q_values(0) == {0: pytest.approx(0.9 * 1.0), 1: pytest.approx(1.0)}  # Q(s0,a0) = γ V(s0)
+        np.testing.assert_array_equal(actions, 1)  # the greedy policy stops walking into the wall
+    else:
+        np.testing.assert_allclose(table["probs"][door | bump], [10 / 11, 1 / 11], rtol=0, atol=1e-15)
+        # Q = 10/11 · γ · 10 + 1/11 · γ · Q  ⇒  Q = 90 / (11 − 0.9)
+        assert g.q_values(0)[0] == pytest.approx(90 / 10.1)
+        np.testing.assert_array_equal(actions, 0)
+    # The override changes p̂ only: visit counts (eq. 7) and edge reward means use all 13 transitions.
+    np.testing.assert_array_equal(g.visit_counts, [1, 10, 1, 1])
+    # A sweep along the episode (s0, a0) → (s0, a1) uses the same p̂.
+    ep = build(DOOR, GraphConfig(alpha=0.0, gamma=0.9, target_overrides_source=override), DOOR_TARGETS)
+    ep.update_pairs(np.array([1]), np.array([0]))
+    ep.update_episode(np.array([0, 0]), np.array([0, 1]))
+    ep.update_episode(np.array([0]), np.array([0]))
+    first = 10 / 11 * 0.9 * 10 + 1 / 11 * 0.9 * 1.0  # eq. 6 as printed, V(s0) = Q(s0, a1) = 1 so far
+    expected = 0.9 * 1.0 if override else 10 / 11 * 0.9 * 10 + 1 / 11 * 0.9 * first
+    assert ep.q_values(0)[0] == pytest.approx(expected, rel=1e-12)
+
+
 def test_leaf_value_is_bootstrapped_from_vertices_without_actions() -> None:
     g = build([(0, 0, 1.0, 1, False)], GraphConfig(alpha=0.0, gamma=0.5, leaf_value=4.0))
     g.solve()
@@ -193,16 +279,26 @@ def test_update_episode_propagates_a_terminal_reward_to_the_start_in_one_call() 
         g.update_episode(np.array([7]), np.array([3]))
 
 
-def test_update_sampled_and_update_pairs_are_jacobi_backups() -> None:
-    g = build(KNOWN_MDP, GraphConfig(alpha=0.1, gamma=GAMMA))
+# Mixed domains for KNOWN_MDP: (s1, a0) has source outcomes s2, s2 and a target one s0, so the override flips it.
+KNOWN_TARGETS = [True, False, False, False, True, True, False, True]
+
+
+@pytest.mark.parametrize(
+    ("targets", "override"), [(None, True), (KNOWN_TARGETS, True), (KNOWN_TARGETS, False), ([False] * 8, True)]
+)
+def test_update_sampled_and_update_pairs_are_jacobi_backups(targets: list[bool] | None, override: bool) -> None:
+    g = build(KNOWN_MDP, GraphConfig(alpha=0.1, gamma=GAMMA, target_overrides_source=override), targets)
     g.update_pairs(np.array([2, 1]), np.array([0, 0]))
-    assert all_q(g)[(2, 0)] == pytest.approx(reference_q(KNOWN_MDP, GAMMA, 0.1, 0.0, 1)[(2, 0)])
+    assert all_q(g)[(2, 0)] == pytest.approx(reference_q(KNOWN_MDP, GAMMA, 0.1, 0.0, 1, targets, override)[(2, 0)])
     rng = np.random.default_rng(0)
     for _ in range(400):
         g.update_sampled(4, rng)
-    expected = reference_q(KNOWN_MDP, GAMMA, 0.1, 0.0, 400)
+    expected = reference_q(KNOWN_MDP, GAMMA, 0.1, 0.0, 400, targets, override)
     for sa, value in all_q(g).items():
         assert value == pytest.approx(expected[sa], abs=1e-6)
+    solved = build(KNOWN_MDP, GraphConfig(alpha=0.1, gamma=GAMMA, target_overrides_source=override), targets)
+    solved.solve(tol=1e-12)
+    assert all_q(solved) == pytest.approx(all_q(g), abs=1e-6)  # sampled updates and solve share p̂
 
 
 # ------------------------------------------------------------------ hypothesis: solve == the Python reference
@@ -214,36 +310,52 @@ transition_items = st.tuples(
     st.booleans(),
 )
 transition_lists = st.lists(transition_items, min_size=0, max_size=40)
+# Each transition tagged target (True) or source (False).
+tagged_lists = st.lists(st.tuples(transition_items, st.booleans()), min_size=0, max_size=40)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(
-    transitions=transition_lists,
+    tagged=tagged_lists,
     gamma=st.floats(0.0, 0.95),
     alpha=st.sampled_from([0.0, 0.3]),
     leaf=st.sampled_from([0.0, -1.0, 2.5]),
     sweeps=st.integers(1, 12),
+    override=st.booleans(),
 )
 def test_solve_equals_python_reference(
-    transitions: list[Transition], gamma: float, alpha: float, leaf: float, sweeps: int
+    tagged: list[tuple[Transition, bool]], gamma: float, alpha: float, leaf: float, sweeps: int, override: bool
 ) -> None:
-    g = build(transitions, GraphConfig(alpha=alpha, gamma=gamma, leaf_value=leaf))
+    transitions = [tr for tr, _ in tagged]
+    targets = [is_target for _, is_target in tagged]
+    config = GraphConfig(alpha=alpha, gamma=gamma, leaf_value=leaf, target_overrides_source=override)
+    g = build(transitions, config, targets)
     used = g.solve(tol=0.0, max_sweeps=sweeps)
     assert (used == 0) if not transitions else (1 <= used <= sweeps)  # tol=0 stops only at an exact fixed point
-    expected = reference_q(transitions, gamma, alpha, leaf, sweeps)
+    expected = reference_q(transitions, gamma, alpha, leaf, sweeps, targets, override)
     got = all_q(g)
     assert got.keys() == expected.keys()
     for sa, value in expected.items():
         assert got[sa] == pytest.approx(value, rel=1e-9, abs=1e-9), sa
+    # The same sweeps as synchronous batch backups of every pair (the _backup_pairs path).
+    batched = build(transitions, config, targets)
+    if transitions:
+        keys, actions = (np.array(c, dtype=np.int64) for c in zip(*expected, strict=True))
+        for _ in range(sweeps):
+            batched.update_pairs(keys, actions)
+    for sa, value in expected.items():
+        assert all_q(batched)[sa] == pytest.approx(value, rel=1e-9, abs=1e-9), sa
 
 
 @settings(max_examples=30, deadline=None)
-@given(transitions=st.lists(transition_items, min_size=1, max_size=120), split=st.integers(0, 120))
-def test_one_by_one_adds_equal_a_batch_add(transitions: list[Transition], split: int) -> None:
-    batch = build(transitions)
-    incremental = build(transitions[:split])
-    for tr in transitions[split:]:
-        incremental.add(*tr)
+@given(tagged=st.lists(st.tuples(transition_items, st.booleans()), min_size=1, max_size=120), split=st.integers(0, 120))
+def test_one_by_one_adds_equal_a_batch_add(tagged: list[tuple[Transition, bool]], split: int) -> None:
+    transitions = [tr for tr, _ in tagged]
+    targets = [is_target for _, is_target in tagged]
+    batch = build(transitions, targets=targets)
+    incremental = build(transitions[:split], targets=targets[:split])
+    for tr, is_target in tagged[split:]:
+        incremental.add(*tr, target=is_target)
     a, b = batch.state_dict(), incremental.state_dict()
     assert a.keys() == b.keys()
     for k in a:
@@ -284,15 +396,19 @@ def test_mixed_single_and_batch_adds_equal_one_batch_add() -> None:
     rng = np.random.default_rng(0)
     n = 2000
     k, a, nk = rng.integers(0, 300, n), rng.integers(0, 3, n), rng.integers(0, 300, n)
-    r, t = rng.normal(size=n), rng.random(n) < 0.1
+    r, t, tg = rng.normal(size=n), rng.random(n) < 0.1, rng.random(n) < 0.3
     one = TransitionGraph()
-    one.add_many(k, a, r, nk, t)
+    one.add_many(k, a, r, nk, t, target=tg)
     mixed = TransitionGraph()
     i = 0
     for size in [1] * 30 + [200] + [1] * 30 + [100] + [1] * 500 + [65] * 5 + [n]:
         j = min(i + size, n)
-        mixed.add_many(k[i:j], a[i:j], r[i:j], nk[i:j], t[i:j])
+        if size == 1:  # single adds pass the flag as a scalar
+            mixed.add_many(k[i:j], a[i:j], r[i:j], nk[i:j], t[i:j], target=bool(tg[i]))
+        else:
+            mixed.add_many(k[i:j], a[i:j], r[i:j], nk[i:j], t[i:j], target=tg[i:j])
         i = j
+    assert 0 < int(one.edge_table()["target_counts"].sum()) == int(tg.sum())
     s1, s2 = one.state_dict(), mixed.state_dict()
     for name in s1:
         np.testing.assert_array_equal(s1[name], s2[name], err_msg=name)
@@ -314,6 +430,10 @@ def test_add_many_rejects_bad_input() -> None:
         g.add_many(k, k, np.zeros(2), np.array([0]), t)
     with pytest.raises(TypeError, match="terminals: expected a bool array"):
         g.add_many(k, k, np.zeros(2), k, np.array([0, 1]))
+    with pytest.raises(TypeError, match="target: expected a bool or a bool array, got dtype int64"):
+        g.add_many(k, k, np.zeros(2), k, t, target=np.array([0, 1]))
+    with pytest.raises(ValueError, match=r"target: expected a bool or shape \(2,\) \(as keys\), got shape \(3,\)"):
+        g.add_many(k, k, np.zeros(2), k, t, target=np.ones(3, dtype=bool))
     with pytest.raises(ValueError, match="tol must be"):
         g.solve(tol=-1.0)
     assert g.n_vertices == 0 and g.solve() == 0
@@ -321,7 +441,15 @@ def test_add_many_rejects_bad_input() -> None:
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("eta", 1.0), ("gamma", 1.0), ("alpha", -0.1), ("sampled_batch_size", 0), ("n_bins", 1), ("bins_features", ())],
+    [
+        ("eta", 1.0),
+        ("gamma", 1.0),
+        ("alpha", -0.1),
+        ("sampled_batch_size", 0),
+        ("n_bins", 1),
+        ("bins_features", ()),
+        ("target_overrides_source", 1),
+    ],
 )
 def test_config_validation(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=f"GraphConfig.{field}"):
@@ -412,10 +540,17 @@ def test_state_dict_round_trip_is_exact(tmp_path: object) -> None:
     emb = KBinsEmbedding(4).fit(obs)
     keys = emb.keys(obs)
     g = TransitionGraph(GraphConfig(alpha=0.2, gamma=0.7), embedding=emb)
-    g.add_many(keys[:-1], rng.integers(0, 3, 299), rng.normal(size=299), keys[1:], rng.random(299) < 0.05)
+    g.add_many(
+        keys[:-1],
+        rng.integers(0, 3, 299),
+        rng.normal(size=299),
+        keys[1:],
+        rng.random(299) < 0.05,
+        target=rng.random(299) < 0.5,
+    )
     g.solve(max_sweeps=5)
     for i in range(10):  # leave some pairs/edges in the post-snapshot chains
-        g.add(int(keys[i]), 7, 1.0, int(keys[i + 5]), False)
+        g.add(int(keys[i]), 7, 1.0, int(keys[i + 5]), False, target=i % 2 == 0)
     path = tmp_path / "g.npz"  # type: ignore[operator]
     g.save(path)
     back = TransitionGraph.load(path)
@@ -424,6 +559,8 @@ def test_state_dict_round_trip_is_exact(tmp_path: object) -> None:
     for k in s1:
         np.testing.assert_array_equal(s1[k], s2[k], err_msg=k)
     assert back.config == g.config and isinstance(back.embedding, KBinsEmbedding)
+    assert 0 < int(s1["edge_target_count"].sum()) < g.n_transitions  # really mixed domains
+    np.testing.assert_array_equal(back.edge_table()["probs"], g.edge_table()["probs"])
     np.testing.assert_array_equal(back.embedding.keys(obs), keys)
     r1, r2 = np.random.default_rng(9), np.random.default_rng(9)
     g.update_sampled(50, r1)
@@ -432,6 +569,21 @@ def test_state_dict_round_trip_is_exact(tmp_path: object) -> None:
     back.solve(max_sweeps=3)
     assert all_q(g) == all_q(back)
     np.testing.assert_array_equal(g.greedy_actions(keys, r1)[0], back.greedy_actions(keys, r2)[0])
+
+
+def test_old_or_inconsistent_state_dicts_are_refused() -> None:
+    g = build(DOOR, GraphConfig(alpha=0.0), DOOR_TARGETS)
+    old = {k: v for k, v in g.state_dict().items() if k != "edge_target_count"}
+    old["format"] = np.array("shiftrl.TransitionGraph/1")
+    with pytest.raises(ValueError, match=r"'shiftrl\.TransitionGraph/1' lacks 'edge_target_count'"):
+        TransitionGraph.from_state_dict(old)
+    missing = {k: v for k, v in g.state_dict().items() if k != "edge_target_count"}
+    with pytest.raises(KeyError, match="edge_target_count"):
+        TransitionGraph.from_state_dict(missing)
+    too_many = g.state_dict()
+    too_many["edge_target_count"] = too_many["edge_count"] + 1
+    with pytest.raises(ValueError, match="edge 0 has count 10 and target count 11"):
+        TransitionGraph.from_state_dict(too_many)
 
 
 # ------------------------------------------------------------------ from_datasets and the η filter
@@ -473,6 +625,9 @@ def test_eta_filter_keeps_exactly_the_transitions_above_threshold() -> None:
     np.testing.assert_array_equal(np.sort(table["keys"][src]), kept)
     np.testing.assert_array_equal(np.sort(table["reward_sums"][src]), kept.astype(np.float64))
     assert g.n_transitions == len(kept) + 2 and info.solve_sweeps >= 1
+    # source transitions are not target evidence, target ones are
+    np.testing.assert_array_equal(table["target_counts"][src], 0)
+    np.testing.assert_array_equal(table["target_counts"][~src], table["counts"][~src])
     # no classifier: every source transition
     g_all, info_all = TransitionGraph.from_datasets(source, None, None, embedding=IdentityEmbedding())
     assert info_all.n_source_kept == 8 and g_all.n_edges == 8

@@ -212,7 +212,8 @@ class GraphBehaviourPolicy:
             action_keys = acts.astype(np.int64)
         else:
             action_keys = self.action_embedding.record(acts.reshape(b, -1))
-        self.graph.add_many(keys, action_keys, np.asarray(rewards), next_keys, term)
+        # Collected in the target domain: these counts override the source's in eq. 6 (target_overrides_source).
+        self.graph.add_many(keys, action_keys, np.asarray(rewards), next_keys, term, target=True)
 
         if self._episodes is None:
             self._episodes = [([], []) for _ in range(b)]

@@ -1,14 +1,17 @@
 """Transition graph over embedded states and its value iteration (paper §4.2, eq. 5–8, Algorithm 1 l. 5–11).
 
 The graph ``G = (V, E)`` of eq. 5 has one vertex per state key ``φ(s)`` and one edge per distinct
-``(φ(s), a, φ(s'), terminal)``. Each edge keeps its visit count ``N(s, a, s')`` and the summed environment
-reward; each vertex keeps ``N(s)`` and the greedy value ``V(s) = max_{a seen at s} Q(s, a)``; each state-action
-pair ``(s, a)`` that the data took keeps ``Q(s, a)``. Actions never taken at ``s`` have no entry at all, which is
-the ``a': β_source(a'|s') > 0`` constraint of eq. 8 — they are never chosen and never bootstrapped from.
+``(φ(s), a, φ(s'), terminal)``. Each edge keeps its visit count ``N(s, a, s')``, the part ``N_T(s, a, s')`` of it
+that came from the target domain, and the summed environment reward; each vertex keeps ``N(s)`` and the greedy
+value ``V(s) = max_{a seen at s} Q(s, a)``; each state-action pair ``(s, a)`` that the data took keeps ``Q(s, a)``.
+Actions never taken at ``s`` have no entry at all, which is the ``a': β_source(a'|s') > 0`` constraint of eq. 8 —
+they are never chosen and never bootstrapped from.
 
 Pure functions, one per equation:
 
 * :func:`empirical_dynamics` — eq. 6, ``p̂(s'|s,a) = N(s,a,s') / Σ_s' N(s,a,s')``;
+* :func:`empirical_dynamics_target_first` — eq. 6 from the target counts alone wherever the target data tried
+  ``(s, a)`` (``GraphConfig.target_overrides_source``);
 * :func:`intrinsic_reward` — eq. 7, ``r_int = √(Σ_s N(s)) / (1 + N(s))``;
 * :func:`bellman_backup` — eq. 8, ``Q(s,a) = Σ_s' p̂ [r̂ + γ · V(s')]`` with no bootstrap through terminal edges;
 * :func:`state_values` — the ``max_{a': β(a'|s') > 0} Q(s', a')`` of eq. 8.
@@ -54,6 +57,7 @@ __all__ = [
     "bellman_backup",
     "embedding_from_state_dict",
     "empirical_dynamics",
+    "empirical_dynamics_target_first",
     "intrinsic_reward",
     "make_action_embedding",
     "make_embedding",
@@ -86,6 +90,12 @@ class GraphConfig:
 
     gamma: float = 0.99
     """Discount γ of the graph's value iteration (eq. 8); strictly below 1 so cycles converge."""
+
+    target_overrides_source: bool = True
+    """Eq. 6 per (s, a): if the target data holds any transition of (φ(s), a), p̂ uses only the target counts
+    N_T(s,a,s')/N_T(s,a); otherwise all counts (eq. 6 as printed). False: eq. 6 as printed everywhere. Why: the η
+    filter admits source transitions the classifier wrongly believes; where the target has tried (s, a), its own
+    outcome is the evidence."""
 
     leaf_value: float = 0.0
     """V(s') bootstrapped from a non-terminal edge into a vertex with no recorded action (a state the data reached
@@ -131,6 +141,7 @@ class GraphConfig:
             ("eta", 0.0 <= self.eta < 1.0, "a probability in [0, 1)"),
             ("alpha", math.isfinite(self.alpha) and self.alpha >= 0.0, "a finite value >= 0"),
             ("gamma", 0.0 <= self.gamma < 1.0, "a discount in [0, 1)"),
+            ("target_overrides_source", isinstance(self.target_overrides_source, bool), "a bool"),
             ("leaf_value", math.isfinite(self.leaf_value), "a finite value"),
             ("sampled_batch_size", self.sampled_batch_size >= 1, "an integer >= 1"),
             ("solve_tol", math.isfinite(self.solve_tol) and self.solve_tol >= 0.0, "a finite value >= 0"),
@@ -170,6 +181,36 @@ def empirical_dynamics(edge_counts: np.ndarray, edge_sa: np.ndarray, n_sa: int) 
     counts = np.asarray(edge_counts, dtype=np.float64)
     totals = np.bincount(edge_sa, weights=counts, minlength=n_sa)  # (n_sa,) Σ_s' N(s,a,s')
     out: np.ndarray = counts / totals[edge_sa]
+    return out
+
+
+def empirical_dynamics_target_first(
+    edge_counts: np.ndarray, edge_target_counts: np.ndarray, edge_sa: np.ndarray, n_sa: int
+) -> np.ndarray:
+    """Eq. 6 with the target's evidence first: per pair, ``N_T(s,a,s') / N_T(s,a)`` if ``N_T(s,a) > 0``, else eq. 6.
+
+    ``N_T`` counts the target-domain transitions of each edge. A pair the target data never tried keeps eq. 6 as
+    printed over all (η-filtered source) counts; a pair it has tried uses only its own outcomes, so an edge seen
+    only in the source data (e.g. through a door closed in the target) gets probability 0 there.
+
+    Args:
+        edge_counts: ``(E,)`` visit counts ``N(s, a, s')`` (positive), source and target together.
+        edge_target_counts: ``(E,)`` target-domain part ``N_T(s, a, s')`` of each count (``0 <= N_T <= N``).
+        edge_sa: ``(E,)`` index in ``[0, n_sa)`` of each edge's state-action pair.
+        n_sa: number of state-action pairs.
+
+    Returns:
+        ``(E,)`` float64 probabilities; those of one pair sum to 1.
+    """
+    counts = np.asarray(edge_counts, dtype=np.float64)
+    target = np.asarray(edge_target_counts, dtype=np.float64)
+    totals = np.bincount(edge_sa, weights=counts, minlength=n_sa)  # (n_sa,) N(s, a)
+    target_totals = np.bincount(edge_sa, weights=target, minlength=n_sa)  # (n_sa,) N_T(s, a)
+    use_target = target_totals[edge_sa] > 0  # (E,)
+    # Select numerator and denominator before dividing: no 0/0 for pairs without target counts.
+    out: np.ndarray = np.where(use_target, target, counts) / np.where(
+        use_target, target_totals[edge_sa], totals[edge_sa]
+    )
     return out
 
 
@@ -856,6 +897,11 @@ class TransitionGraph:
     staying maximal forever, as it would with departure counts. ``r̂`` is recomputed from the current counts
     at every backup.
 
+    Dynamics (eq. 6): with ``config.target_overrides_source`` (the default), a pair that the target data has tried
+    gets ``p̂`` from its target transitions alone (:func:`empirical_dynamics_target_first`) — a source outcome the
+    target never produced there (a door closed in the target) gets probability 0 — and a pair only the source
+    tried keeps eq. 6 over its counts. Rewards and visit counts (eq. 7) always use all transitions.
+
     Limits: fewer than 2³¹ vertices and pairs.
     """
 
@@ -884,11 +930,13 @@ class TransitionGraph:
         self._sa_vertex = _Column(np.int64)
         self._sa_action = _Column(np.int64)  # dense action id
         self._sa_count = _Column(np.int64)  # Σ_s' N(s, a, s')
+        self._sa_tcount = _Column(np.int64)  # Σ_s' N_T(s, a, s'): target-domain transitions of the pair
         self._q = _Column(np.float64)
         self._e_sa = _Column(np.int64)
         self._e_dst = _Column(np.int64)
         self._e_term = _Column(np.bool_, fill=False)
         self._e_count = _Column(np.int64)
+        self._e_tcount = _Column(np.int64)  # N_T(s, a, s') <= N(s, a, s')
         self._e_rsum = _Column(np.float64)
         self._vertex_pairs = _Adjacency()
         self._pair_edges = _Adjacency()
@@ -935,7 +983,11 @@ class TransitionGraph:
         return self._v_visits.data[: self.n_vertices].copy()
 
     def edge_table(self) -> dict[str, np.ndarray]:
-        """Every edge as columns: ``keys``, ``actions``, ``next_keys``, ``terminals``, ``counts``, ``reward_sums``."""
+        """Every edge as columns (copies), in edge-id order.
+
+        ``keys``, ``actions``, ``next_keys``, ``terminals``, ``counts`` (``N``), ``target_counts`` (``N_T``),
+        ``reward_sums`` and ``probs`` (``p̂`` of eq. 6, with the target override if the config turns it on).
+        """
         e = self.n_edges
         sa = self._e_sa.data[:e]
         vkeys = self._vertices.keys
@@ -945,7 +997,9 @@ class TransitionGraph:
             "next_keys": vkeys[self._e_dst.data[:e]].copy(),
             "terminals": self._e_term.data[:e].copy(),
             "counts": self._e_count.data[:e].copy(),
+            "target_counts": self._e_tcount.data[:e].copy(),
             "reward_sums": self._e_rsum.data[:e].copy(),
+            "probs": self._all_edge_probs(),
         }
 
     def contains(self, keys: np.ndarray) -> np.ndarray:
@@ -997,14 +1051,19 @@ class TransitionGraph:
         return actions, found
 
     # ---------------------------------------------------------------- building
-    def add(self, key: int, action: int, reward: float, next_key: int, terminal: bool) -> None:
-        """Add one transition (Algorithm 1, line 22): ``N(s, a, s') += 1`` and the reward to its edge."""
+    def add(self, key: int, action: int, reward: float, next_key: int, terminal: bool, *, target: bool = True) -> None:
+        """Add one transition (Algorithm 1, line 22): ``N(s, a, s') += 1`` and the reward to its edge.
+
+        ``target``: whether it is a target-domain transition (then ``N_T(s, a, s') += 1`` too); see
+        :meth:`add_many`.
+        """
         self.add_many(
             np.array([key], dtype=np.int64),
             np.array([action], dtype=np.int64),
             np.array([reward], dtype=np.float64),
             np.array([next_key], dtype=np.int64),
             np.array([bool(terminal)]),
+            target=target,
         )
 
     def add_many(
@@ -1014,8 +1073,16 @@ class TransitionGraph:
         rewards: np.ndarray,
         next_keys: np.ndarray,
         terminals: np.ndarray,
+        *,
+        target: bool | np.bool_ | np.ndarray = True,
     ) -> None:
         """Add a batch of transitions ``(φ(s), a, r, φ(s'), terminal)`` (all 1-D, same length), vectorised.
+
+        ``target`` says which transitions are target-domain ones (a bool for the whole batch, or a bool ``(N,)``
+        array); they also count in ``N_T`` (:func:`empirical_dynamics_target_first`). The default True fits the
+        online additions of Algorithm 1, line 22 (the behaviour policy collects in the target); source data must
+        be added with ``target=False``, as :meth:`from_datasets` does for its η-filtered source chunk. A graph
+        whose transitions are all of one domain gives eq. 6 as printed either way.
 
         New pairs start at ``Q = 0`` (as the paper initialises them); their vertex's ``V`` is refreshed.
         """
@@ -1036,6 +1103,11 @@ class TransitionGraph:
             raise ValueError(f"rewards: non-finite value {r[bad[0]]} at index {int(bad[0])}; expected finite numbers")
         if t.dtype != np.bool_:
             raise TypeError(f"terminals: expected a bool array, got dtype {t.dtype}")
+        is_target = np.asarray(target)
+        if is_target.dtype != np.bool_:
+            raise TypeError(f"target: expected a bool or a bool array, got dtype {is_target.dtype}")
+        if is_target.shape not in ((), (n,)):
+            raise ValueError(f"target: expected a bool or shape ({n},) (as keys), got shape {is_target.shape}")
         if n == 0:
             return
 
@@ -1056,7 +1128,7 @@ class TransitionGraph:
             if self._pairs.n > _MAX_ID:
                 raise OverflowError(f"TransitionGraph: more than {_MAX_ID} state-action pairs")
             m = self._pairs.n
-            for pcol in (self._sa_vertex, self._sa_action, self._sa_count, self._q):
+            for pcol in (self._sa_vertex, self._sa_action, self._sa_count, self._sa_tcount, self._q):
                 pcol.reserve(m)
             self._sa_vertex.data[n_pairs_before:m] = codes >> 32
             self._sa_action.data[n_pairs_before:m] = codes & _LOW32
@@ -1067,7 +1139,7 @@ class TransitionGraph:
         if self._edges.n > n_edges_before:
             codes = self._edges.keys[n_edges_before:]
             m = self._edges.n
-            for ecol in (self._e_sa, self._e_dst, self._e_term, self._e_count, self._e_rsum):
+            for ecol in (self._e_sa, self._e_dst, self._e_term, self._e_count, self._e_tcount, self._e_rsum):
                 ecol.reserve(m)
             self._e_sa.data[n_edges_before:m] = codes >> 32
             self._e_dst.data[n_edges_before:m] = (codes >> 1) & np.int64(_MAX_ID)
@@ -1077,6 +1149,13 @@ class TransitionGraph:
         np.add.at(self._e_count.data, e, 1)
         np.add.at(self._e_rsum.data, e, r)
         np.add.at(self._sa_count.data, sa, 1)
+        if is_target.ndim == 0:
+            if is_target:
+                np.add.at(self._e_tcount.data, e, 1)
+                np.add.at(self._sa_tcount.data, sa, 1)
+        elif is_target.any():
+            np.add.at(self._e_tcount.data, e[is_target], 1)
+            np.add.at(self._sa_tcount.data, sa[is_target], 1)
         np.add.at(self._v_visits.data, dst, 1)
         self._n_transitions += n
         if self._pairs.n > n_pairs_before:
@@ -1090,6 +1169,29 @@ class TransitionGraph:
         out: np.ndarray = mean_env + self.config.alpha * bonus
         return out
 
+    def _edge_probs(self, edges: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+        """``p̂`` (eq. 6, with the target override when configured) of ``edges`` whose pairs are ``pairs``.
+
+        Uses the stored per-pair totals, so only the gathered edges are touched; equal to
+        :func:`empirical_dynamics_target_first` / :func:`empirical_dynamics` on the whole graph.
+        """
+        counts, totals = self._e_count.data[edges], self._sa_count.data[pairs]
+        if not self.config.target_overrides_source:
+            out: np.ndarray = counts / totals
+            return out
+        target_totals = self._sa_tcount.data[pairs]
+        use_target = target_totals > 0
+        out = np.where(use_target, self._e_tcount.data[edges], counts) / np.where(use_target, target_totals, totals)
+        return out
+
+    def _all_edge_probs(self) -> np.ndarray:
+        """``p̂`` of every edge from the pure eq. 6 functions, ``(E,)``."""
+        n_e = self.n_edges
+        e_sa, counts = self._e_sa.data[:n_e], self._e_count.data[:n_e]
+        if self.config.target_overrides_source:
+            return empirical_dynamics_target_first(counts, self._e_tcount.data[:n_e], e_sa, self.n_pairs)
+        return empirical_dynamics(counts, e_sa, self.n_pairs)
+
     def _refresh_values(self, vertices: np.ndarray) -> None:
         """Re-establish ``V(s) = max_a Q(s, a)`` at ``vertices`` (unique int64)."""
         owner, pairs = self._vertex_pairs.children(vertices)
@@ -1099,7 +1201,7 @@ class TransitionGraph:
     def _backup_pairs(self, pairs: np.ndarray) -> None:
         """One synchronous eq. 8 backup of ``pairs`` (unique int64), then their vertices' ``V``."""
         owner, edges = self._pair_edges.children(pairs)
-        prob = self._e_count.data[edges] / self._sa_count.data[pairs][owner]  # eq. 6 on the gathered edges
+        prob = self._edge_probs(edges, pairs[owner])  # eq. 6 on the gathered edges
         q = bellman_backup(
             self._v_value.data,
             owner,
@@ -1167,7 +1269,7 @@ class TransitionGraph:
         slot_vertices = [compact[vertex_of[perm[block[j] : block[j + 1]]]] for j in range(1, len(block) - 1)]
 
         e_sa, e_dst = self._e_sa.data[:n_e], self._e_dst.data[:n_e]
-        prob = empirical_dynamics(self._e_count.data[:n_e], e_sa, n_sa)
+        prob = self._all_edge_probs()
         rows = position[e_sa]
         cols = compact[e_dst]
         boot = ~self._e_term.data[:n_e]
@@ -1236,7 +1338,7 @@ class TransitionGraph:
         uniq, inv = np.unique(sa, return_inverse=True)
         owner, edges = self._pair_edges.children(uniq)
         bounds = np.searchsorted(owner, np.arange(len(uniq) + 1))  # edges of uniq[j]: bounds[j]:bounds[j+1]
-        prob = self._e_count.data[edges] / self._sa_count.data[uniq][owner]
+        prob = self._edge_probs(edges, uniq[owner])
         reward = self._edge_rewards(edges)
         boot = np.where(self._e_term.data[edges], 0.0, self.config.gamma)
         dst = self._e_dst.data[edges]
@@ -1266,6 +1368,9 @@ class TransitionGraph:
         solve: bool = True,
     ) -> tuple[TransitionGraph, GraphBuildInfo]:
         """Algorithm 1, lines 5–11: source transitions with ``q_SAS(target|s,a,s') > η`` plus every target one.
+
+        The source ones are added with ``target=False``, the target ones with ``target=True`` (see
+        ``GraphConfig.target_overrides_source``).
 
         Args:
             source: source-domain data.
@@ -1315,8 +1420,9 @@ class TransitionGraph:
                 action_embedding.fit(np.concatenate([d.actions for d in parts]))
 
         graph = cls(config, embedding=embedding, action_embedding=action_embedding if not source.is_discrete else None)
-        chunks = [(source, kept)] + ([] if target is None else [(target, np.arange(len(target)))])
-        for data, idx in chunks:
+        # Source transitions do not count in N_T (eq. 6's target override); target ones do.
+        chunks = [(source, kept, False)] + ([] if target is None else [(target, np.arange(len(target)), True)])
+        for data, idx, is_target in chunks:
             if len(idx) == 0:
                 continue
             acts = data.actions[idx]
@@ -1331,6 +1437,7 @@ class TransitionGraph:
                 data.rewards[idx],
                 embedding.keys(data.next_observations[idx]),
                 data.terminations[idx],
+                target=is_target,
             )
         sweeps = graph.solve() if solve else 0
         info = GraphBuildInfo(
@@ -1348,7 +1455,7 @@ class TransitionGraph:
         """Everything needed for an exact copy (flat name → array; ``.npz``-ready, no pickles)."""
         n_sa, n_e = self.n_pairs, self.n_edges
         state: dict[str, np.ndarray] = {
-            "format": np.array("shiftrl.TransitionGraph/1"),
+            "format": np.array(_FORMAT),
             "config": np.array(_config_json(self.config)),
             "vertex_keys": self._vertices.keys.copy(),
             "action_keys": self._actions.keys.copy(),
@@ -1359,6 +1466,7 @@ class TransitionGraph:
             "edge_dst": self._e_dst.data[:n_e].copy(),
             "edge_terminal": self._e_term.data[:n_e].copy(),
             "edge_count": self._e_count.data[:n_e].copy(),
+            "edge_target_count": self._e_tcount.data[:n_e].copy(),
             "edge_reward_sum": self._e_rsum.data[:n_e].copy(),
             "last_residual": np.array(self.last_residual),
         }
@@ -1373,8 +1481,16 @@ class TransitionGraph:
 
         A saved :class:`CallableEmbedding` cannot be rebuilt: keep one attached to this graph before loading.
         """
-        if _scalar(state, "format") != "shiftrl.TransitionGraph/1":
-            raise ValueError(f"state dict: not a TransitionGraph state (format {_scalar(state, 'format')!r})")
+        fmt = _scalar(state, "format")
+        if fmt == "shiftrl.TransitionGraph/1":
+            # Version 1 did not record which transitions came from the target: guessing N_T would silently
+            # change eq. 6, so refuse.
+            raise ValueError(
+                "state dict: format 'shiftrl.TransitionGraph/1' lacks 'edge_target_count' (the per-edge target "
+                f"counts N_T of eq. 6's target override, format {_FORMAT!r}); rebuild the graph from its datasets"
+            )
+        if fmt != _FORMAT:
+            raise ValueError(f"state dict: not a TransitionGraph state (format {fmt!r}, expected {_FORMAT!r})")
         from shiftrl.config import from_dict
 
         config = from_dict(GraphConfig, json.loads(str(_scalar(state, "config"))))
@@ -1403,9 +1519,18 @@ class TransitionGraph:
         pv, pa, q = s["pair_vertex"].astype(np.int64), s["pair_action"].astype(np.int64), s["q"].astype(np.float64)
         esa, edst = s["edge_pair"].astype(np.int64), s["edge_dst"].astype(np.int64)
         eterm, ecount, ersum = s["edge_terminal"].astype(bool), s["edge_count"].astype(np.int64), s["edge_reward_sum"]
+        etcount = s["edge_target_count"].astype(np.int64)
         nv, n_sa, n_e = len(vkeys), len(pv), len(esa)
-        if not (len(pa) == len(q) == n_sa and len(edst) == len(eterm) == len(ecount) == len(ersum) == n_e):
+        edge_lengths = (len(edst), len(eterm), len(ecount), len(etcount), len(ersum))
+        if not (len(pa) == len(q) == n_sa and all(m == n_e for m in edge_lengths)):
             raise ValueError("state dict: pair / edge columns have inconsistent lengths")
+        bad = np.flatnonzero((ecount < 1) | (etcount < 0) | (etcount > ecount))
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(
+                f"state dict: edge {i} has count {int(ecount[i])} and target count {int(etcount[i])}; expected "
+                "1 <= count and 0 <= target count <= count"
+            )
         if (n_sa and (pv.max() >= nv or pa.max() >= len(akeys))) or (n_e and (esa.max() >= n_sa or edst.max() >= nv)):
             raise ValueError("state dict: an index points past the stored vertices / actions / pairs")
         if len(np.unique(vkeys)) != nv or len(np.unique(akeys)) != len(akeys):
@@ -1424,14 +1549,16 @@ class TransitionGraph:
             (self._e_dst, edst),
             (self._e_term, eterm),
             (self._e_count, ecount),
+            (self._e_tcount, etcount),
             (self._e_rsum, ersum.astype(np.float64)),
         ):
             col.reserve(len(values))
             col.data[: len(values)] = values
         for vcol in (self._v_visits, self._v_value):
             vcol.reserve(nv)
-        self._sa_count.reserve(n_sa)
-        self._sa_count.data[:n_sa] = np.bincount(esa, weights=ecount, minlength=n_sa).astype(np.int64)
+        for pcount, ecounts in ((self._sa_count, ecount), (self._sa_tcount, etcount)):
+            pcount.reserve(n_sa)
+            pcount.data[:n_sa] = np.bincount(esa, weights=ecounts, minlength=n_sa).astype(np.int64)
         self._v_visits.data[:nv] = np.bincount(edst, weights=ecount, minlength=nv).astype(np.int64)
         self._n_transitions = int(ecount.sum())
         self._vertex_pairs.append(pv)
@@ -1457,6 +1584,8 @@ class TransitionGraph:
         return cls.from_state_dict(state, embedding=embedding)
 
 
+_FORMAT = "shiftrl.TransitionGraph/2"
+
 _STATE_ARRAYS = (
     "vertex_keys",
     "action_keys",
@@ -1467,6 +1596,7 @@ _STATE_ARRAYS = (
     "edge_dst",
     "edge_terminal",
     "edge_count",
+    "edge_target_count",
     "edge_reward_sum",
 )
 
