@@ -34,7 +34,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from shiftrl.envs.vector import _make_seeded_env
+from shiftrl.envs.vector import _check_copies_args, _make_seeded_env
 
 __all__ = ["EnvPool", "EnvPoolError"]
 
@@ -115,12 +115,7 @@ class EnvPool:
         *,
         context: str = "forkserver",
     ) -> None:
-        if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
-            raise ValueError(f"EnvPool: n_workers must be an int >= 1, got {n_workers!r}")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ValueError(f"EnvPool: seed must be an int >= 0, got {seed!r}")
-        if env_kwargs is not None and not isinstance(env_kwargs, dict):
-            raise TypeError(f"EnvPool: env_kwargs must be a dict or None, got {type(env_kwargs).__name__}")
+        _check_copies_args("EnvPool", "n_workers", n_workers, seed, env_kwargs)
         # Build one copy here: it checks the id and kwargs with a clear error before any process starts, and gives
         # the spaces.
         try:

@@ -33,6 +33,16 @@ def _make_seeded_env(env_id: str, env_kwargs: dict[str, Any], seed: int) -> gym.
     return env
 
 
+def _check_copies_args(owner: str, count_name: str, count: Any, seed: Any, env_kwargs: Any) -> None:
+    """The argument checks shared by :func:`make_vector_env` and :class:`~shiftrl.envs.pool.EnvPool`."""
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ValueError(f"{owner}: {count_name} must be an int >= 1, got {count!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"{owner}: seed must be an int >= 0, got {seed!r}")
+    if env_kwargs is not None and not isinstance(env_kwargs, dict):
+        raise TypeError(f"{owner}: env_kwargs must be a dict or None, got {type(env_kwargs).__name__}")
+
+
 def make_vector_env(
     env_id: str,
     n_envs: int,
@@ -51,12 +61,7 @@ def make_vector_env(
     method, ``None`` = the platform default). ``env_kwargs`` go to ``gymnasium.make`` (e.g. ``{"config": {...}}``).
     Close the returned env when done (e.g. ``with contextlib.closing(...)``) to stop the workers.
     """
-    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-        raise ValueError(f"make_vector_env: n_envs must be an int >= 1, got {n_envs!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"make_vector_env: seed must be an int >= 0, got {seed!r}")
-    if env_kwargs is not None and not isinstance(env_kwargs, dict):
-        raise TypeError(f"make_vector_env: env_kwargs must be a dict or None, got {type(env_kwargs).__name__}")
+    _check_copies_args("make_vector_env", "n_envs", n_envs, seed, env_kwargs)
     importlib.import_module("shiftrl.envs")
     try:
         gym.spec(env_id)
