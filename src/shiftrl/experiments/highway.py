@@ -421,8 +421,8 @@ PRESETS: dict[str, HighwayConfig] = {
     ),
 }
 """``paper`` (§5.2 budgets; ~6–7 core-hours), ``quick`` (the same shape, smaller: 4 methods × 5 seeds, SAC
-included, took 31 min on 2 heavily shared cores — docs/results_highway.md) and ``smoke`` (CLI tests: 4-second
-episodes, tiny networks)."""
+included, takes 12 min 18 s on 2 otherwise idle cores — docs/results_highway.md) and ``smoke`` (CLI tests:
+4-second episodes, tiny networks)."""
 
 
 # -------------------------------------------------------------------------------------------------- report
