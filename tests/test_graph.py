@@ -41,11 +41,13 @@ def reference_q(
     sweeps: int,
     targets: Sequence[bool] | None = None,
     override: bool = True,
+    self_loop_bonus: bool = True,
 ) -> dict[tuple[int, int], float]:
     """``sweeps`` synchronous sweeps of eq. 8 from Q = 0, with dicts and loops only.
 
     ``targets[i]``: whether transition ``i`` is a target one (default: all are). With ``override``, a pair with any
-    target transition takes ``p̂`` from its target transitions alone.
+    target transition takes ``p̂`` from its target transitions alone. Without ``self_loop_bonus``, edges s → s get
+    no intrinsic reward.
     """
     targets = [True] * len(transitions) if targets is None else list(targets)
     count: dict[tuple[int, int, int, bool], int] = {}
@@ -71,7 +73,8 @@ def reference_q(
             p = tcount[(s, a, s2, t)] / pair_target[(s, a)]
         else:
             p = n / pair_total[(s, a)]
-        r_hat = rsum[(s, a, s2, t)] / n + alpha * math.sqrt(total) / (1 + arrivals[s2])
+        bonus = math.sqrt(total) / (1 + arrivals[s2]) if (self_loop_bonus or s2 != s) else 0.0
+        r_hat = rsum[(s, a, s2, t)] / n + alpha * bonus
         outcomes.setdefault((s, a), []).append((s2, t, p, r_hat))
     q = {sa: 0.0 for sa in outcomes}
     for _ in range(sweeps):
@@ -531,6 +534,20 @@ def test_action_embedding_decodes_to_mean_data_action() -> None:
     unseen = int(np.ravel_multi_index((0, 0), (2, 2)))
     assert unseen not in keys.tolist()
     np.testing.assert_allclose(ae.decode(np.array([unseen])), [[-0.45, -0.375]], atol=1e-6)
+
+
+@pytest.mark.parametrize("self_loop_bonus", [False, True])
+def test_self_loop_bonus_switch(self_loop_bonus: bool) -> None:
+    # Action 0 at state 1 bumps into its wall (1 → 1); action 1 moves on to 2.
+    transitions = [(0, 0, 0.0, 1, False), (1, 0, -0.1, 1, False), (1, 1, -0.1, 2, False), (2, 0, 0.0, 2, True)]
+    g = build(transitions, GraphConfig(alpha=1.0, gamma=0.0, self_loop_bonus=self_loop_bonus))
+    g.solve()
+    # Arrivals: N(1) = 2, N(2) = 2, Σ = 4 → r_int = √4 / 3 = 2/3 for both; only the bump 1 → 1 is a self-loop.
+    bump = -0.1 + (2 / 3 if self_loop_bonus else 0.0)
+    assert g.q_values(1) == {0: pytest.approx(bump), 1: pytest.approx(-0.1 + 2 / 3)}
+    assert g.q_values(2) == {0: pytest.approx(2 / 3 if self_loop_bonus else 0.0)}
+    expected = reference_q(transitions, 0.0, 1.0, 0.0, 1, self_loop_bonus=self_loop_bonus)
+    assert g.q_values(1) == pytest.approx({a: expected[(1, a)] for a in (0, 1)})
 
 
 # ------------------------------------------------------------------ persistence

@@ -97,6 +97,13 @@ class GraphConfig:
     filter admits source transitions the classifier wrongly believes; where the target has tried (s, a), its own
     outcome is the evidence."""
 
+    self_loop_bonus: bool = True
+    """Pay eq. 7's count bonus also on edges with φ(s') = φ(s) (True: eq. 7 as printed). False: a transition that
+    stays where it is earns no novelty. Why one may want False: value iteration turns the bonus of a rarely
+    visited state s into ≈ α·r_int(s)/(1 − γ) for an action that loops at s (bumping into a wall), so the greedy
+    graph policy repeats the bump until the count catches up (gridworld paper preset, ours: 54.2 → 32.4
+    collisions, same score — docs/results.md)."""
+
     leaf_value: float = 0.0
     """V(s') bootstrapped from a non-terminal edge into a vertex with no recorded action (a state the data reached
     but never left): 0 is the paper's Q initialisation; a positive value makes the frontier optimistic."""
@@ -142,6 +149,7 @@ class GraphConfig:
             ("alpha", math.isfinite(self.alpha) and self.alpha >= 0.0, "a finite value >= 0"),
             ("gamma", 0.0 <= self.gamma < 1.0, "a discount in [0, 1)"),
             ("target_overrides_source", isinstance(self.target_overrides_source, bool), "a bool"),
+            ("self_loop_bonus", isinstance(self.self_loop_bonus, bool), "a bool"),
             ("leaf_value", math.isfinite(self.leaf_value), "a finite value"),
             ("sampled_batch_size", self.sampled_batch_size >= 1, "an integer >= 1"),
             ("solve_tol", math.isfinite(self.solve_tol) and self.solve_tol >= 0.0, "a finite value >= 0"),
@@ -1163,9 +1171,12 @@ class TransitionGraph:
 
     # ---------------------------------------------------------------- eq. 6–8 on the stored graph
     def _edge_rewards(self, edges: np.ndarray) -> np.ndarray:
-        """``r̂`` (eq. 7) of the given edges from the current counts."""
+        """``r̂`` (eq. 7) of the given edges from the current counts (no bonus on self-loops if so configured)."""
         mean_env = self._e_rsum.data[edges] / self._e_count.data[edges]
-        bonus = intrinsic_reward(self._v_visits.data[self._e_dst.data[edges]], total_visits=self._n_transitions)
+        dst = self._e_dst.data[edges]
+        bonus = intrinsic_reward(self._v_visits.data[dst], total_visits=self._n_transitions)
+        if not self.config.self_loop_bonus:
+            bonus = np.where(self._sa_vertex.data[self._e_sa.data[edges]] == dst, 0.0, bonus)
         out: np.ndarray = mean_env + self.config.alpha * bonus
         return out
 
