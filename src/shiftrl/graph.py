@@ -214,10 +214,17 @@ def empirical_dynamics_target_first(
     target = np.asarray(edge_target_counts, dtype=np.float64)
     totals = np.bincount(edge_sa, weights=counts, minlength=n_sa)  # (n_sa,) N(s, a)
     target_totals = np.bincount(edge_sa, weights=target, minlength=n_sa)  # (n_sa,) N_T(s, a)
-    use_target = target_totals[edge_sa] > 0  # (E,)
+    return _target_first_ratio(counts, target, totals[edge_sa], target_totals[edge_sa])
+
+
+def _target_first_ratio(
+    counts: np.ndarray, target_counts: np.ndarray, pair_totals: np.ndarray, pair_target_totals: np.ndarray
+) -> np.ndarray:
+    """Per edge (all ``(E,)``, pair totals gathered per edge): ``N_T/N_T(s,a)`` where ``N_T(s,a) > 0``, else ``N/N(s,a)``."""
+    use_target = pair_target_totals > 0
     # Select numerator and denominator before dividing: no 0/0 for pairs without target counts.
-    out: np.ndarray = np.where(use_target, target, counts) / np.where(
-        use_target, target_totals[edge_sa], totals[edge_sa]
+    out: np.ndarray = np.where(use_target, target_counts, counts) / np.where(
+        use_target, pair_target_totals, pair_totals
     )
     return out
 
@@ -1190,10 +1197,7 @@ class TransitionGraph:
         if not self.config.target_overrides_source:
             out: np.ndarray = counts / totals
             return out
-        target_totals = self._sa_tcount.data[pairs]
-        use_target = target_totals > 0
-        out = np.where(use_target, self._e_tcount.data[edges], counts) / np.where(use_target, target_totals, totals)
-        return out
+        return _target_first_ratio(counts, self._e_tcount.data[edges], totals, self._sa_tcount.data[pairs])
 
     def _all_edge_probs(self) -> np.ndarray:
         """``p̂`` of every edge from the pure eq. 6 functions, ``(E,)``."""
