@@ -52,6 +52,10 @@ def test_config_describes_every_field() -> None:
         (("--set", "transfer.awac.lamb=0.3"), "unknown key 'transfer.awac.lamb'"),
         (("--set", "transfer.iterations=many"), "transfer.iterations"),
         (("--set", "transfer.method=dqn"), "method: unknown method 'dqn'"),
+        (("--set", "transfer.correction.xi=0"), "xi: expected a fraction in (0, 1], got 0"),
+        (("--set", "transfer.correction.xi=1.5"), "xi: expected a fraction in (0, 1], got 1.5"),
+        (("--set", "transfer.correction.reward=scaled"), "'transfer.correction.reward': expected Literal['eq14', "),
+        (("--set", "transfer.correction.source_filter=best"), "'transfer.correction.source_filter': expected Literal"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, args: tuple[str, ...], message: str) -> None:

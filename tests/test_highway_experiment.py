@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ TINY = hw.SourceDataConfig(
     sac=SACConfig(hidden_sizes=(8,), learning_starts=10, batch_size=8),
     steps=30,
     seed=3,
+    reference_episodes=2,
 )
 
 
@@ -85,20 +87,32 @@ def test_cache_reused_rebuilt_on_config_change(tmp_path: Path, sac_calls: list[i
     assert len(sac_calls) == 1
     assert again == first
 
-    changed = hw.SourceDataConfig(domains=TINY.domains, sac=TINY.sac, steps=TINY.steps + 5, seed=TINY.seed)
+    changed = replace(TINY, steps=TINY.steps + 5)
     assert len(hw.source_data(changed, tmp_path)) == TINY.steps + 5
     assert len(sac_calls) == 2
-    other_domain = hw.SourceDataConfig(
-        domains=hw.DomainsConfig(duration=2, source_speed_mean=32.0), sac=TINY.sac, steps=TINY.steps, seed=TINY.seed
-    )
+    other_domain = replace(TINY, domains=hw.DomainsConfig(duration=2, source_speed_mean=32.0))
     hw.source_data(other_domain, tmp_path)
     assert len(sac_calls) == 3
+
+
+def test_references_are_stored_with_the_source_data(tmp_path: Path) -> None:
+    hw.source_data(TINY, tmp_path)
+    refs = hw.source_references(TINY, tmp_path)
+    assert set(refs) == {"sac_expressway", "sac_cityway", "random_cityway"}
+    for ref in refs.values():
+        assert ref["episodes"] == 2 and 0.0 <= ref["crash_rate"] <= 1.0 and ref["mean_length"] >= 1
+    assert hw.source_references(TINY, tmp_path) == refs  # read back from the cache, not recomputed
+    (tmp_path / f"{config_id(TINY)}.json").write_text("{}")
+    with pytest.raises(ValueError, match="no readable 'references'"):
+        hw.source_references(TINY, tmp_path)
 
 
 def test_source_data_deterministic_and_per_seed() -> None:
     base = hw.PRESETS["quick"]
     assert hw.source_data_config(base.with_method("ours"), 4) == hw.source_data_config(base.with_method("darc"), 4)
-    assert hw.source_data_config(base, 4).seed == 4
+    assert hw.source_data_config(replace(base, source_seed=None), 4).seed == 4  # per-seed SAC runs
+    assert hw.source_data_config(base, 4).seed == 0  # the presets share one SAC run (§5.2: one source dataset)
+    assert hw.PRESETS["paper"].source_seed == 0
     shared = hw.HighwayConfig(source_seed=7)
     assert hw.source_data_config(shared, 1) == hw.source_data_config(shared, 2)
 
@@ -128,7 +142,7 @@ def test_concurrent_calls_build_once(tmp_path: Path, monkeypatch: pytest.MonkeyP
     calls: list[int] = []
     real = hw.build_source_data
 
-    def slow(cfg: hw.SourceDataConfig) -> TransitionDataset:
+    def slow(cfg: hw.SourceDataConfig) -> tuple[TransitionDataset, dict[str, dict[str, float]]]:
         calls.append(1)
         time.sleep(0.3)  # keep the lock long enough for the other thread to queue behind it
         return real(cfg)

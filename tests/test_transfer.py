@@ -8,10 +8,18 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from shiftrl.corrections import CorrectionConfig
 from shiftrl.data import TransitionDataset
 from shiftrl.envs.gridworld import GridWorld
 from shiftrl.experiments.gridworld import PRESETS, make_source_data, make_target_data, run_gridworld
-from shiftrl.transfer import METHODS, TransferConfig, compose_training_data, relabel_source, run_transfer
+from shiftrl.transfer import (
+    METHODS,
+    TransferConfig,
+    compose_training_data,
+    correct_source,
+    relabel_source,
+    run_transfer,
+)
 
 
 class StubClassifier:
@@ -19,6 +27,9 @@ class StubClassifier:
 
     def delta_reward(self, observations: np.ndarray, actions: np.ndarray, next_observations: np.ndarray) -> np.ndarray:
         return -actions.astype(np.float32)
+
+    def prob_target(self, observations: np.ndarray, actions: np.ndarray, next_observations: np.ndarray) -> np.ndarray:
+        return 1.0 / (1.0 + np.exp(actions.astype(np.float64)))  # q_SAS = sigmoid(−a): same order as Δr
 
 
 def tiny(n: int, reward: float) -> TransitionDataset:
@@ -62,6 +73,53 @@ def test_target_ratio_repeats_target_data() -> None:
     assert np.array_equal(data.observations[6:], np.tile(tiny(2, 5.0).observations, (3, 1)))
     only_target = compose_training_data(METHODS["target"], tiny(6, 1.0), tiny(2, 5.0), None, target_ratio=0.5)
     assert len(only_target) == 2  # nothing to balance against
+
+
+def test_correct_source_filters_and_bounds_the_rewards() -> None:
+    # Source actions 0, 1, 2, 0, 1, 2 → Δr = 0, −1, −2, 0, −1, −2 (mean −1, std √(2/3)); rewards all 1 → σ_r = 0,
+    # so "standardized" adds exactly 0; "clipped" centres (1, 0, −1, …) and clips to ± the range 0 → 0 as well.
+    src, tgt = tiny(6, 1.0), tiny(2, 5.0)
+    stub = StubClassifier()
+    out, info = correct_source(src, tgt, stub, CorrectionConfig(xi=0.5))  # type: ignore[arg-type]
+    assert out.actions.tolist() == [0, 1, 0]  # the top half by Δr (indices 0, 3, then 1 of the tied −1s), in order
+    assert out.rewards.tolist() == [1.0, 1.0, 1.0]
+    assert info["relabel_kept"] == 3 and info["relabel_delta_mean"] == -1.0
+    # Rewards with a spread: r = 0, 1, 0, 1, 0, 1 (σ_r = 0.5, range 1); Δr standardised = (1, 0, −1, 1, 0, −1)·0.5/σ_Δ
+    varied = src.with_rewards(np.tile([0.0, 1.0], 3).astype(np.float32))
+    out, _ = correct_source(varied, tgt, stub, CorrectionConfig(source_filter="none"))  # type: ignore[arg-type]
+    z = np.array([1.0, 0.0, -1.0, 1.0, 0.0, -1.0]) / np.sqrt(2.0 / 3.0) * 0.5
+    np.testing.assert_allclose(out.rewards, np.tile([0.0, 1.0], 3) + z, rtol=1e-6)
+    # eq14 inside the bounded method is the printed relabelling on the kept part.
+    out, _ = correct_source(varied, tgt, stub, CorrectionConfig(reward="eq14", source_filter="none"))  # type: ignore[arg-type]
+    assert out == relabel_source(varied, stub)  # type: ignore[arg-type]
+
+
+def test_correct_source_that_keeps_nothing_is_an_error() -> None:
+    # The target's actions 0, 1 score Δr = 0, −1: the 0-quantile threshold is −1; source actions 2, 2 (Δr −2) fail it.
+    src = tiny(6, 1.0).subset(np.array([2, 5]))  # actions 2, 2
+    cfg = CorrectionConfig(source_filter="target-quantile", target_quantile=0.0)
+    with pytest.raises(ValueError, match="keeps no source transition"):
+        correct_source(src, tiny(2, 5.0), StubClassifier(), cfg)  # type: ignore[arg-type]
+
+
+def test_bounded_methods_use_the_correction_config() -> None:
+    base = CorrectionConfig()
+    assert METHODS["darc"].correction_config(base) is None and METHODS["ours"].correction_config(base) is None
+    assert METHODS["ours-filtered"].correction_config(base) == base
+    assert METHODS["ours-filtered-no-filter"].correction_config(base) == replace(base, source_filter="none")
+    assert METHODS["ours-filtered-eq14"].correction_config(base) == replace(base, reward="eq14")
+    assert METHODS["ours-filtered-raw-reward"].correction_config(base) == replace(base, reward="none")
+    assert METHODS["ours-filtered-absolute-eta"].correction_config(base) == replace(base, graph_eta="absolute")
+    assert METHODS["darc-filtered"].collector == "policy" and METHODS["darc-filtered"].needs_classifier
+    data = compose_training_data(
+        METHODS["ours-filtered"],
+        tiny(6, 1.0),
+        tiny(2, 5.0),
+        StubClassifier(),
+        0.5,
+        base,  # type: ignore[arg-type]
+    )
+    assert len(data) == 6 and (data.rewards == 5.0).sum() == 3  # 3 kept source rows, target repeated to half
 
 
 def test_method_table() -> None:

@@ -120,7 +120,10 @@ PresetOpt = Annotated[str, typer.Option(help="Budget preset: paper (the paper's 
 MethodsOpt = Annotated[
     str,
     typer.Option(
-        help="Comma-separated methods: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod."
+        help="Comma-separated methods: source, target, darc, ours; the paper's ablations ours-no-intrinsic, "
+        "ours-no-filter, ours-no-reward-mod; the bounded method ours-filtered with its ablations darc-filtered, "
+        "ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-raw-reward, ours-filtered-absolute-eta "
+        "(docs/method.md)."
     ),
 ]
 SeedsOpt = Annotated[str, typer.Option(help="Comma-separated seeds (non-negative integers).")]

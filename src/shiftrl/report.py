@@ -375,11 +375,14 @@ def plot_curves(
     title: str | None = None,
     *,
     methods: Sequence[str] | None = None,
+    reference_lines: Mapping[str, Mapping[str, float]] | None = None,
 ) -> Path:
     """One panel per ``ys`` key: mean over runs with a 95% CI band, one line per method, against ``x``.
 
+    ``reference_lines`` (``{y: {label: value}}``) draws labelled horizontal dashed lines in the panel of ``y``
+    (e.g. the return of the source SAC policy and of a random policy in the target).
     Writes the PNG and, beside it, the plotted data as CSV (same stem, columns ``method, series, <x>, n,
-    mean, ci_low, ci_high``); both atomically. Returns the PNG path.
+    mean, ci_low, ci_high``; a reference line is a row with an empty ``x``); both atomically. Returns the PNG path.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -409,6 +412,8 @@ def plot_curves(
             band = np.isfinite(low) & np.isfinite(high)
             if band.any():
                 ax.fill_between(xs, low, high, where=band, color=color, alpha=0.2, linewidth=0)
+        for j, (label, value) in enumerate((reference_lines or {}).get(y, {}).items()):
+            ax.axhline(value, color="0.4", linestyle=("--", ":", "-.")[j % 3], linewidth=1, label=label)
         ax.set_xlabel(x.replace("_", " "))
         ax.set_ylabel(y.replace("_", " "))
         ax.grid(True, alpha=0.3)
@@ -433,6 +438,8 @@ def plot_curves(
                     _csv_value(p["ci_high"]),
                 ]
             )
+        for label, value in (reference_lines or {}).get(y, {}).items():
+            writer.writerow([label, y, "", "", _csv_value(value), "", ""])
     atomic_write_text(out_png.with_suffix(".csv"), buffer.getvalue())
     return out_png
 
@@ -471,13 +478,19 @@ def build_report(
     *,
     metrics: Sequence[str] = ("final_score", "collisions"),
     reference: Mapping[str, Mapping[str, float]] | None = None,
-    extra_rows: Mapping[str, Mapping[str, float]] | None = None,
+    extra_rows: Mapping[str, Mapping[str, float]]
+    | Callable[[list[dict[str, Any]]], Mapping[str, Mapping[str, float]]]
+    | None = None,
     figures: Sequence[CurveFigure] = (CurveFigure(),),
     extra: Sequence[ExtraFigure] = (),
     methods: Sequence[str] | None = None,
     title: str | None = None,
+    reference_lines: Callable[[list[dict[str, Any]]], Mapping[str, Mapping[str, float]]] | None = None,
 ) -> dict[str, Path]:
     """Rebuild ``OUT/table.md`` and the figures from whatever runs of ``out_dir`` have finished.
+
+    ``reference_lines(records)`` gives every figure's horizontal reference lines (see :func:`plot_curves`);
+    ``extra_rows`` may be a callable of the records too, for rows computed from them.
 
     Returns ``{name: path}`` of every file written (``table``, ``<figure>``, ``<figure>_csv``, and whatever
     the ``extra`` callables return). ``results.json`` is left alone (the runner owns it). Raises
@@ -490,14 +503,18 @@ def build_report(
     planned = _planned_runs(out)
     heading = title or f"Results: {out.name}"
     status = f"{len(records)} of {planned} planned runs finished" if planned else f"{len(records)} runs"
-    table = table_markdown(records, metrics, reference, extra_rows, methods=methods)
+    rows = extra_rows(records) if callable(extra_rows) else extra_rows
+    table = table_markdown(records, metrics, reference, rows, methods=methods)
     text = (
         f"# {heading}\n\n{status}; mean over seeds with the {CONFIDENCE:.0%} bootstrap CI of the mean "
         f"(scipy.stats.bootstrap, BCa).\n\n{table}"
     )
     written: dict[str, Path] = {"table": atomic_write_text(out / "table.md", text)}
     for fig in figures:
-        png = plot_curves(records, out / f"{fig.name}.png", fig.x, fig.ys, fig.title, methods=methods)
+        lines = reference_lines(records) if reference_lines is not None else None
+        png = plot_curves(
+            records, out / f"{fig.name}.png", fig.x, fig.ys, fig.title, methods=methods, reference_lines=lines
+        )
         written[fig.name] = png
         written[f"{fig.name}_csv"] = png.with_suffix(".csv")
     for add in extra:

@@ -17,6 +17,7 @@ import numpy as np
 
 from shiftrl.behaviour import GraphBehaviourPolicy
 from shiftrl.classifiers import ClassifierConfig, DomainClassifier
+from shiftrl.corrections import CorrectionConfig, correct_delta_reward, relative_eta, source_filter_mask
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
 from shiftrl.evaluation import evaluate
@@ -29,6 +30,7 @@ __all__ = [
     "TransferConfig",
     "TransferResult",
     "compose_training_data",
+    "correct_source",
     "relabel_source",
     "run_transfer",
 ]
@@ -47,10 +49,18 @@ class MethodSpec:
     """Apply the η filter of Algorithm 1 line 7 (``False``: every source transition enters the graph)."""
     intrinsic: bool = True
     """Keep the count-based intrinsic reward of eq. 7 (``False``: α = 0)."""
+    correction: tuple[tuple[str, Any], ...] | None = None
+    """None: the paper's use of the classifiers (eq. 14 relabelling if ``reward_mod``, absolute η). A tuple: a
+    *bounded* method, which uses ``TransferConfig.correction`` with these ``(field, value)`` overrides (its
+    ablations): reward-scale Δr, the learner's source filter and the relative η (:mod:`shiftrl.corrections`)."""
 
     @property
     def needs_classifier(self) -> bool:
-        return self.reward_mod or (self.collector == "graph" and self.graph_filter)
+        return self.reward_mod or self.correction is not None or (self.collector == "graph" and self.graph_filter)
+
+    def correction_config(self, base: CorrectionConfig) -> CorrectionConfig | None:
+        """This method's correction config (``base`` with its overrides), or None for the paper's methods."""
+        return None if self.correction is None else replace(base, **dict(self.correction))
 
 
 METHODS: dict[str, MethodSpec] = {
@@ -61,8 +71,23 @@ METHODS: dict[str, MethodSpec] = {
     "ours-no-intrinsic": MethodSpec(True, True, reward_mod=True, collector="graph", intrinsic=False),
     "ours-no-filter": MethodSpec(True, True, reward_mod=True, collector="graph", graph_filter=False),
     "ours-no-reward-mod": MethodSpec(True, True, reward_mod=False, collector="graph"),
+    # Bounded uses of the classifiers (beyond the paper; docs/method.md): `TransferConfig.correction`.
+    "ours-filtered": MethodSpec(True, True, reward_mod=True, collector="graph", correction=()),
+    "ours-filtered-no-filter": MethodSpec(
+        True, True, reward_mod=True, collector="graph", correction=(("source_filter", "none"),)
+    ),
+    "ours-filtered-eq14": MethodSpec(True, True, reward_mod=True, collector="graph", correction=(("reward", "eq14"),)),
+    "ours-filtered-raw-reward": MethodSpec(
+        True, True, reward_mod=True, collector="graph", correction=(("reward", "none"),)
+    ),
+    "ours-filtered-absolute-eta": MethodSpec(
+        True, True, reward_mod=True, collector="graph", correction=(("graph_eta", "absolute"),)
+    ),
+    "darc-filtered": MethodSpec(True, True, reward_mod=True, collector="policy", correction=()),
 }
-"""The methods of §5 (Source, Target, DARC, Ours) and three ablations of ours."""
+"""The methods of §5 (Source, Target, DARC, Ours), three ablations of ours, and ``ours-filtered`` — ours with the
+bounded corrections of :mod:`shiftrl.corrections` — with its ablations (each removes or replaces one part;
+``darc-filtered`` collects with the learned policy instead of the graph)."""
 
 
 @dataclass(frozen=True)
@@ -70,7 +95,9 @@ class TransferConfig:
     """Budgets and parts of one Algorithm 2 run. Every method of a comparison uses the same values."""
 
     method: str = "ours"
-    """One of: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod."""
+    """One of: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod, ours-filtered,
+    ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-raw-reward, ours-filtered-absolute-eta,
+    darc-filtered."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000
@@ -89,6 +116,9 @@ class TransferConfig:
     """Domain classifiers q_SA, q_SAS (eq. 2)."""
     graph: GraphConfig = field(default_factory=GraphConfig)
     """Transition graph, η filter, intrinsic reward weight α and value iteration (eq. 5–8)."""
+    correction: CorrectionConfig = field(default_factory=CorrectionConfig)
+    """Bounded uses of the classifiers by ``ours-filtered`` / ``darc-filtered`` and their ablations (reward-scale
+    Δr, source filter, relative η); the paper's methods ignore it."""
     target_ratio: float | None = 0.5
     """Share of the learner's training data that is target data when a method uses both (None: the plain union,
     where 100k source transitions outweigh a few thousand target ones). Target transitions are repeated
@@ -144,27 +174,87 @@ def relabel_source(source: TransitionDataset, classifier: DomainClassifier) -> T
     return source.with_rewards(source.rewards + delta)
 
 
+def _scores(kind: str, data: TransitionDataset, classifier: DomainClassifier) -> np.ndarray:
+    args = (data.observations, data.actions, data.next_observations)
+    return classifier.delta_reward(*args) if kind == "delta_r" else classifier.prob_target(*args)
+
+
+def correct_source(
+    source: TransitionDataset,
+    target: TransitionDataset,
+    classifier: DomainClassifier,
+    correction: CorrectionConfig,
+) -> tuple[TransitionDataset, dict[str, float]]:
+    """Algorithm 2 line 6 for the bounded methods: the kept source transitions with r + corrected Δr.
+
+    Δr (eq. 14) is corrected over *all* source transitions (so its centre is the source data's, not the kept
+    part's), then the learner's filter keeps the transitions that look most plausible in the target
+    (:mod:`shiftrl.corrections`). Returns the data and diagnostics: ``relabel_kept`` (transitions kept),
+    ``relabel_delta_mean`` (mean eq. 14 Δr on the source) and ``relabel_correction_{mean,min,max}`` (of what was
+    added to the kept rewards).
+    """
+    delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
+    added = correct_delta_reward(correction.reward, delta, source.rewards)
+    if correction.source_filter == "none":
+        keep = np.ones(len(source), dtype=bool)
+    else:
+        score = delta if correction.filter_score == "delta_r" else _scores("q_sas", source, classifier)
+        target_score = _scores(correction.filter_score, target, classifier)
+        keep = source_filter_mask(
+            correction.source_filter, score, target_score, xi=correction.xi, quantile=correction.target_quantile
+        )
+    kept = np.flatnonzero(keep)
+    out = source.with_rewards(source.rewards + added.astype(np.float32)).subset(kept)
+    info = {
+        "relabel_kept": float(len(kept)),
+        "relabel_delta_mean": float(delta.mean()),
+        "relabel_correction_mean": float(added[kept].mean()),
+        "relabel_correction_min": float(added[kept].min()),
+        "relabel_correction_max": float(added[kept].max()),
+    }
+    return out, info
+
+
 def compose_training_data(
     spec: MethodSpec,
     source: TransitionDataset,
     target: TransitionDataset,
     classifier: DomainClassifier | None,
     target_ratio: float | None = None,
+    correction: CorrectionConfig | None = None,
 ) -> TransitionDataset:
     """The offline learner's data for a method: (relabelled) source and/or target transitions.
 
     With both and a ``target_ratio``, target transitions are repeated cyclically so that they make up that share
-    of the result (``round(ratio / (1 − ratio) · n_source)`` rows; never fewer than the target data itself).
+    of the result (``round(ratio / (1 − ratio) · n_source)`` rows, counting the source transitions the method
+    keeps; never fewer than the target data itself). ``correction`` (the method's bounded correction, see
+    :meth:`MethodSpec.correction_config`) replaces the eq. 14 relabelling by :func:`correct_source`.
     """
-    parts = []
+    return _training_data(spec, source, target, classifier, target_ratio, correction)[0]
+
+
+def _training_data(
+    spec: MethodSpec,
+    source: TransitionDataset,
+    target: TransitionDataset,
+    classifier: DomainClassifier | None,
+    target_ratio: float | None,
+    correction: CorrectionConfig | None,
+) -> tuple[TransitionDataset, dict[str, float]]:
+    parts: list[TransitionDataset] = []
+    info: dict[str, float] = {}
     if spec.use_source:
-        parts.append(relabel_source(source, classifier) if spec.reward_mod and classifier is not None else source)
+        if correction is not None and classifier is not None:
+            source, info = correct_source(source, target, classifier, correction)
+        elif spec.reward_mod and classifier is not None:
+            source = relabel_source(source, classifier)
+        parts.append(source)
     if spec.use_target:
         if spec.use_source and target_ratio is not None:
             n = max(len(target), round(target_ratio / (1.0 - target_ratio) * len(source)))
             target = target.subset(np.resize(np.arange(len(target)), n))
         parts.append(target)
-    return TransitionDataset.concat_all(parts)
+    return TransitionDataset.concat_all(parts), info
 
 
 def _make_env(env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | EnvPool | str) -> Any:
@@ -208,16 +298,17 @@ def run_transfer(
     n_obs = int(np.prod(source.obs_shape))
     classifier = DomainClassifier(n_obs, act_space, config.classifier, seed=seed) if spec.needs_classifier else None
     graph_cfg = config.graph if spec.intrinsic else replace(config.graph, alpha=0.0)
+    correction = spec.correction_config(config.correction)
     target, graph, log = initial_target, None, _RunLog(config, seed)
+
+    def training_data() -> TransitionDataset:  # lines 6–7's data, relabelled with the current classifiers
+        data, log.relabel = _training_data(spec, source, target, classifier, config.target_ratio, correction)
+        return data
 
     with clock("classifiers"):  # Algorithm 2 line 4, on the initial data
         log.classifier = classifier.fit(source, target, rng) if classifier is not None else {}
     with clock("learner"):  # every method collects with a policy trained on what it has
-        learner.fit(
-            compose_training_data(spec, source, target, classifier, config.target_ratio),
-            config.initial_learner_steps,
-            rng,
-        )
+        learner.fit(training_data(), config.initial_learner_steps, rng)
     log.evaluation(0, learner, eval_env_, rng, clock, on_iteration)
     for k in range(1, config.iterations + 1):  # Algorithm 2 line 3
         if classifier is not None and k > 1:
@@ -226,8 +317,10 @@ def run_transfer(
         with clock("collect"):  # line 5: Algorithm 1 (graph) or the current learned policy
             policy: Policy | None = None
             if spec.collector == "graph":  # Algorithm 1: build the graph from filtered source + all target data
+                eta = _graph_eta(source, classifier, graph_cfg, correction) if spec.graph_filter else None
+                log.graph_eta = eta
                 graph, log.graph_info = TransitionGraph.from_datasets(
-                    source, target, classifier if spec.graph_filter else None, None, embedding, action_embedding,
+                    source, target, classifier if spec.graph_filter else None, eta, embedding, action_embedding,
                     config=graph_cfg,
                 )  # fmt: skip
                 policy = GraphBehaviourPolicy(
@@ -241,10 +334,22 @@ def run_transfer(
                 target = target.concat(new)
                 log.collected(new, config.collision_key, policy)
         with clock("learner"):  # lines 6–7: relabel source rewards with the current classifiers, train offline
-            data = compose_training_data(spec, source, target, classifier, config.target_ratio)
-            log.learner = learner.fit(data, config.learner_steps_per_iteration, rng)
+            log.learner = learner.fit(training_data(), config.learner_steps_per_iteration, rng)
         log.evaluation(k, learner, eval_env_, rng, clock, on_iteration)
     return TransferResult(log.record(), clock.totals, learner, target, classifier, graph)
+
+
+def _graph_eta(
+    source: TransitionDataset,
+    classifier: DomainClassifier | None,
+    graph: GraphConfig,
+    correction: CorrectionConfig | None,
+) -> float | None:
+    """η of Algorithm 1 line 7: the printed ``graph.eta`` (None), or the relative η of a bounded method."""
+    if correction is None or correction.graph_eta == "absolute" or classifier is None:
+        return None
+    prob = classifier.prob_target(source.observations, source.actions, source.next_observations)
+    return relative_eta(prob, graph.eta, correction.graph_xi)
 
 
 # ------------------------------------------------------------------------------------------ bookkeeping
@@ -285,7 +390,9 @@ class _RunLog:
         self.pending: dict[str, Any] = {}
         self.classifier: dict[str, float] = {}
         self.learner: dict[str, float] = {}
+        self.relabel: dict[str, float] = {}
         self.graph_info: Any = None
+        self.graph_eta: float | None = None
 
     def collected(self, new: TransitionDataset, key: str, policy: Any) -> None:
         hits = int(np.asarray(new.infos[key]).sum()) if key in new.infos else 0
@@ -299,6 +406,8 @@ class _RunLog:
             self.pending["source_total"] = int(self.graph_info.n_source_total)
             self.pending["graph_vertices"] = int(self.graph_info.n_vertices)
             self.pending["graph_edges"] = int(self.graph_info.n_edges)
+        if self.graph_eta is not None:
+            self.pending["graph_eta"] = _round(self.graph_eta)
 
     def evaluation(
         self,
@@ -323,6 +432,7 @@ class _RunLog:
         row.update({k2: v for k2, v in self.pending.items() if k2 != "collisions"})
         row.update({f"classifier_{k2}": _round(v) for k2, v in sorted(self.classifier.items())})
         row.update({f"learner_{k2}": _round(v) for k2, v in sorted(self.learner.items())})
+        row.update({k2: _round(v) for k2, v in sorted(self.relabel.items())})
         self.pending = {}
         self.iterations.append(row)
         if on_iteration is not None:

@@ -45,6 +45,7 @@ from shiftrl.data import RandomPolicy, TransitionDataset, collect
 from shiftrl.envs.highway import kinematics_features
 from shiftrl.envs.pool import EnvPool
 from shiftrl.envs.vector import make_vector_env
+from shiftrl.evaluation import evaluate
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.graph import BinsStrategy, GraphConfig, KBinsEmbedding
@@ -67,6 +68,7 @@ __all__ = [
     "run_highway",
     "source_data",
     "source_data_config",
+    "source_references",
     "sweep",
 ]
 
@@ -75,8 +77,9 @@ TARGET_ENV_ID = "shiftrl/Highway-cityway-v0"
 CACHE_ENV = "SHIFTRL_CACHE"
 """Environment variable naming the cache root (default ``~/.cache/shiftrl``); source data go to ``<root>/highway``."""
 
-_CACHE_FORMAT = 1
-"""Bumped when the way source data are produced changes without a config change (invalidates old entries)."""
+_CACHE_FORMAT = 2
+"""Bumped when the way source data are produced changes without a config change (invalidates old entries).
+2: the entry's ``.json`` also holds the reference returns (SAC policy and random policy, :func:`source_references`)."""
 
 
 # ------------------------------------------------------------------------------------------------- configs
@@ -132,6 +135,9 @@ class SourceDataConfig:
     """SAC environment steps = source transitions (every one is kept)."""
     seed: int = 0
     """Seed of the SAC run (environment resets, actions, network init)."""
+    reference_episodes: int = 100
+    """Episodes of the reference evaluations stored with the data: the trained SAC policy in both domains and a
+    uniformly random policy in the city way (the report's reference lines)."""
     cache_format: int = _CACHE_FORMAT
     """Version of the way source data are produced (part of the key: a new version never reads an old entry)."""
 
@@ -140,6 +146,8 @@ class SourceDataConfig:
             raise ValueError(f"steps: expected a positive integer, got {self.steps}")
         if self.seed < 0:
             raise ValueError(f"seed: expected a non-negative integer, got {self.seed}")
+        if self.reference_episodes <= 0:
+            raise ValueError(f"reference_episodes: expected a positive integer, got {self.reference_episodes}")
 
 
 @dataclass(frozen=True)
@@ -157,6 +165,9 @@ class HighwayConfig:
     seed shares the source data of the SAC run with this seed."""
     n_initial_target: int = 10_000
     """Initial city-way transitions from a uniformly random policy (§5.2: 10k)."""
+    reference_episodes: int = 100
+    """Episodes of each reference evaluation stored with the source data (the SAC policy in both domains, a
+    random policy in the city way): the report's reference lines."""
     n_envs: int = 1
     """Target environment copies per run for collection and evaluation; > 1 runs them in that many worker
     processes (EnvPool), each collecting / evaluating its share with a copy of the policy. Keep 1 when a sweep
@@ -167,7 +178,7 @@ class HighwayConfig:
     features)."""
 
     def __post_init__(self) -> None:
-        for name in ("n_source", "n_initial_target", "n_envs"):
+        for name in ("n_source", "n_initial_target", "n_envs", "reference_episodes"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}: expected a positive integer, got {getattr(self, name)}")
         if self.source_seed is not None and self.source_seed < 0:
@@ -189,7 +200,13 @@ class HighwayConfig:
 def source_data_config(config: HighwayConfig, seed: int) -> SourceDataConfig:
     """The source data a run of ``seed`` uses (the same for every method of that seed)."""
     sac_seed = seed if config.source_seed is None else config.source_seed
-    return SourceDataConfig(domains=config.domains, sac=config.sac, steps=config.n_source, seed=sac_seed)
+    return SourceDataConfig(
+        domains=config.domains,
+        sac=config.sac,
+        steps=config.n_source,
+        seed=sac_seed,
+        reference_episodes=config.reference_episodes,
+    )
 
 
 # ------------------------------------------------------------------------------------------- source cache
@@ -223,15 +240,64 @@ def _check_cached(data: TransitionDataset, cfg: SourceDataConfig, path: Path) ->
         raise ValueError(f"{path}: no 'crashed' info column")
 
 
-def build_source_data(cfg: SourceDataConfig) -> TransitionDataset:
-    """Train SAC in the expressway for ``cfg.steps`` steps and return every transition it saw (no caching)."""
-    env = gym.make(SOURCE_ENV_ID, config=cfg.domains.env_config("expressway"))
+def _reference(
+    env_id: str, cfg: SourceDataConfig, domain: str, policy: Any, rng: np.random.Generator
+) -> dict[str, float]:
+    env = gym.make(env_id, config=cfg.domains.env_config(domain))
     try:
-        rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0x5AC]))
-        _, data = train_online(env, cfg.steps, rng, config=cfg.sac, seed=cfg.seed, progress=False)
+        res = evaluate(env, policy, cfg.reference_episodes, rng, "crashed")
     finally:
         env.close()
-    return data
+    return {
+        "episodes": len(res.returns),
+        "mean_return": float(f"{res.mean_return:.10g}"),
+        "return_std": float(f"{res.returns.std():.10g}"),
+        "mean_length": float(f"{res.lengths.mean():.10g}"),
+        "crash_rate": float(f"{res.crash_rate:.10g}"),
+    }
+
+
+def build_source_data(cfg: SourceDataConfig) -> tuple[TransitionDataset, dict[str, dict[str, float]]]:
+    """Train SAC in the expressway for ``cfg.steps`` steps; return every transition it saw and the references.
+
+    The references (``cfg.reference_episodes`` episodes each, deterministic SAC policy): ``sac_expressway`` (how
+    well SAC drives where it was trained), ``sac_cityway`` (the same policy in the target domain — what a policy
+    that ignores the shift gets) and ``random_cityway`` (a uniformly random policy in the target). No caching.
+    """
+    import torch
+
+    threads = torch.get_num_threads()
+    # One thread, whoever calls: the thread count changes float reduction order, and the cached data must be the
+    # same whether a sweep worker (one thread) or a script on an idle machine builds it.
+    torch.set_num_threads(1)
+    try:
+        with contextlib.closing(gym.make(SOURCE_ENV_ID, config=cfg.domains.env_config("expressway"))) as env:
+            rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0x5AC]))
+            sac, data = train_online(env, cfg.steps, rng, config=cfg.sac, seed=cfg.seed, progress=False)
+        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence([cfg.seed, 0x5AC, 1]).spawn(5)]
+        with contextlib.closing(gym.make(TARGET_ENV_ID, config=cfg.domains.env_config("cityway"))) as probe:
+            random_policy = RandomPolicy(probe.action_space, rngs[3])
+        references = {
+            "sac_expressway": _reference(SOURCE_ENV_ID, cfg, "expressway", sac.as_policy(True, rngs[0]), rngs[1]),
+            "sac_cityway": _reference(TARGET_ENV_ID, cfg, "cityway", sac.as_policy(True, rngs[0]), rngs[2]),
+            "random_cityway": _reference(TARGET_ENV_ID, cfg, "cityway", random_policy, rngs[4]),
+        }
+    finally:
+        torch.set_num_threads(threads)
+    return data, references
+
+
+def source_references(cfg: SourceDataConfig, directory: Path | None = None) -> dict[str, dict[str, float]]:
+    """The reference returns stored with the source data of ``cfg`` (built with the data if missing)."""
+    directory = cache_dir() if directory is None else Path(directory)
+    meta = directory / f"{config_id(cfg)}.json"
+    if not meta.exists():
+        source_data(cfg, directory)
+    try:
+        refs = json.loads(meta.read_text(encoding="utf-8"))["references"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{meta}: no readable 'references' ({exc}); delete the entry to rebuild it") from exc
+    return dict(refs)
 
 
 def source_data(cfg: SourceDataConfig, directory: Path | None = None) -> TransitionDataset:
@@ -252,9 +318,10 @@ def source_data(cfg: SourceDataConfig, directory: Path | None = None) -> Transit
                 return data
             except ValueError as exc:
                 print(f"shiftrl: source-data cache {exc}; rebuilding", file=sys.stderr, flush=True)
-        data = build_source_data(cfg)
+        data, references = build_source_data(cfg)
         data.save(path)
-        atomic_write_text(directory / f"{key}.json", json.dumps(to_dict(cfg), indent=2, sort_keys=True) + "\n")
+        meta = {**to_dict(cfg), "references": references}
+        atomic_write_text(directory / f"{key}.json", json.dumps(meta, indent=2, sort_keys=True) + "\n")
         return data
 
 
@@ -374,6 +441,7 @@ def run_highway(config: HighwayConfig, seed: int, progress: ProgressCallback | N
         "last_20pct": _episode_stats(source.subset(last)),
     }
     record["initial_target"] = _episode_stats(target.subset(slice(0, config.n_initial_target)))
+    record["references"] = source_references(src_cfg)
     return record
 
 
@@ -389,18 +457,26 @@ def _transfer(**kwargs: Any) -> TransferConfig:
 
 PRESETS: dict[str, HighwayConfig] = {
     "paper": HighwayConfig(
-        transfer=_transfer(iterations=10, steps_per_iteration=1000, eval_episodes=100),
+        source_seed=0,
+        transfer=_transfer(
+            iterations=10,
+            steps_per_iteration=1000,
+            eval_episodes=100,
+            initial_learner_steps=20_000,
+            learner_steps_per_iteration=2000,
+        ),
     ),
     "quick": HighwayConfig(
         sac=SACConfig(learning_starts=1000),
         n_source=10_000,
+        source_seed=0,
         n_initial_target=2_000,
         transfer=_transfer(
             iterations=5,
             steps_per_iteration=500,
-            eval_episodes=5,
-            initial_learner_steps=1500,
-            learner_steps_per_iteration=400,
+            eval_episodes=20,
+            initial_learner_steps=10_000,
+            learner_steps_per_iteration=2000,
             classifier=ClassifierConfig(steps=1000, update_steps=200),
         ),
     ),
@@ -409,6 +485,7 @@ PRESETS: dict[str, HighwayConfig] = {
         sac=SACConfig(hidden_sizes=(32, 32), learning_starts=100, batch_size=32),
         n_source=300,
         n_initial_target=200,
+        reference_episodes=2,
         transfer=_transfer(
             iterations=2,
             steps_per_iteration=60,
@@ -459,16 +536,45 @@ def _graph_section(records: list[dict[str, Any]], out: Path) -> dict[str, Path]:
     return {}
 
 
+_REFERENCE_LABELS = {
+    "sac_cityway": "source SAC policy (city way)",
+    "random_cityway": "random policy (city way)",
+}
+"""The reference returns of :func:`build_source_data` shown in the report, with their labels."""
+
+
+def _references(records: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Mean over the distinct source datasets of the records of each reference (return and crash rate)."""
+    per_source = {r["source_data"]["id"]: r["references"] for r in records if "references" in r}
+    out: dict[str, dict[str, float]] = {}
+    for key, label in _REFERENCE_LABELS.items():
+        refs = [refs[key] for refs in per_source.values() if key in refs]
+        if refs:
+            out[label] = {
+                "final_score": float(np.mean([ref["mean_return"] for ref in refs])),
+                "final_crash_rate": float(np.mean([ref["crash_rate"] for ref in refs])),
+            }
+    return out
+
+
 def report(out: Path) -> dict[str, Path]:
-    """``table.md`` (final return, crash rate and collisions, mean ± 95% CI; graph hit rates) and Figure 4."""
+    """``table.md`` (final return, crash rate and collisions, mean ± 95% CI; graph hit rates) and Figure 4.
+
+    The source SAC policy's and a random policy's returns in the city way appear as rows of the table and as
+    reference lines in the return panel.
+    """
     from shiftrl.report import CurveFigure, build_report
 
     return build_report(
         out,
         metrics=("final_score", "final_crash_rate", "collisions"),
+        extra_rows=_references,
         figures=(CurveFigure(name="figure4", x="iteration", ys=("eval_return", "collisions_cumulative")),),
         extra=(_graph_section,),
         title="Highway: expressway → city way (Figure 4)",
+        reference_lines=lambda recs: {
+            "eval_return": {label: ref["final_score"] for label, ref in _references(recs).items()}
+        },
     )
 
 

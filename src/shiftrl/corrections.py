@@ -1,0 +1,272 @@
+"""Bounded uses of the domain classifiers' evidence: source-data filters, reward-scale Δr, a relative η.
+
+Eq. 14 as printed (``DomainClassifier.delta_reward``) is unbounded: where a *single state* reveals the domain —
+highway's Kinematics shows the other vehicles' speeds — both classifiers separate the domains perfectly and Δr is
+several nats per step against rewards in [0, 1] (docs/results_highway.md). On relabelled source data, ending an
+episode early then becomes the learner's best response, and the absolute threshold η of Algorithm 1 line 7 keeps
+no source transition at all. This module holds the bounded alternatives, each one pure function:
+
+* :func:`top_fraction_mask` — keep the top ξ of the source transitions by a classifier score and leave the rest
+  out of the learner's data (IGDF, Wen et al., ICML 2024, keeps the top ξ = 50 % by its contrastive score).
+* :func:`target_quantile_mask` — keep the source transitions that score at least as high as the ``p``-quantile of
+  the same score on *target* transitions (a threshold set by the score's distribution on real target data, so
+  it is scale-free like ξ).
+* :func:`standardized_delta_reward` — Δr centred and rescaled to the source rewards' spread, then clipped to the
+  per-step reward range (a reward correction on the reward's scale, in the spirit of DARA's clipped Δr).
+* :func:`clipped_delta_reward` — Δr centred and clipped to ± the per-step reward range.
+* :func:`relative_eta` — η for the graph that never keeps *fewer* than the top ξ_g of the source transitions
+  by q_SAS: ``min(η, quantile_{1−ξ_g}(q_SAS on source))``.
+
+Why centring: a Δr that is the same for every source transition carries no per-transition evidence about which
+transitions are plausible in the target; it only shifts every source reward by a constant, and in an episodic task
+with terminations a constant negative shift rewards ending the episode. Both reward corrections therefore map a
+constant Δr to no change at all, and keep the *ordering* of Δr (which transition is less plausible) intact.
+
+The functions know nothing of datasets or classifiers: :mod:`shiftrl.transfer` feeds them arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+__all__ = [
+    "FILTER_SCORES",
+    "GRAPH_ETAS",
+    "REWARD_CORRECTIONS",
+    "SOURCE_FILTERS",
+    "CorrectionConfig",
+    "clipped_delta_reward",
+    "correct_delta_reward",
+    "relative_eta",
+    "source_filter_mask",
+    "standardized_delta_reward",
+    "target_quantile_mask",
+    "top_fraction_mask",
+]
+
+RewardCorrection = Literal["eq14", "standardized", "clipped", "none"]
+SourceFilter = Literal["none", "top-fraction", "target-quantile"]
+FilterScore = Literal["delta_r", "q_sas"]
+GraphEta = Literal["absolute", "relative"]
+
+REWARD_CORRECTIONS: tuple[str, ...] = ("eq14", "standardized", "clipped", "none")
+SOURCE_FILTERS: tuple[str, ...] = ("none", "top-fraction", "target-quantile")
+FILTER_SCORES: tuple[str, ...] = ("delta_r", "q_sas")
+GRAPH_ETAS: tuple[str, ...] = ("absolute", "relative")
+
+
+# ------------------------------------------------------------------------------------------------ checks
+def _scores(name: str, values: np.ndarray, *, allow_empty: bool = False) -> np.ndarray:
+    arr = np.asarray(values)
+    if arr.ndim != 1:
+        raise ValueError(f"{name}: expected a 1-D array of per-transition values, got shape {arr.shape}")
+    if arr.dtype.kind not in "fiu":
+        raise TypeError(f"{name}: expected a numeric array, got dtype {arr.dtype}")
+    if not allow_empty and arr.size == 0:
+        raise ValueError(f"{name}: expected at least one value, got an empty array")
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        raise ValueError(f"{name}: value {arr[bad[0]]} at index {int(bad[0])} is not finite (NaN or inf)")
+    return arr.astype(np.float64, copy=False)
+
+
+def _fraction(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (0.0 < float(value) <= 1.0):
+        raise ValueError(f"{name}: expected a fraction in (0, 1], got {value!r}")
+    return float(value)
+
+
+def _probability(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (0.0 <= float(value) <= 1.0):
+        raise ValueError(f"{name}: expected a quantile level in [0, 1], got {value!r}")
+    return float(value)
+
+
+def _check_kept(mask: np.ndarray, what: str) -> np.ndarray:
+    if not mask.any():
+        raise ValueError(f"{what} keeps no source transition; the learner would get no source data")
+    return mask
+
+
+# ----------------------------------------------------------------------------------------- source filters
+def top_fraction_mask(scores: np.ndarray, xi: float) -> np.ndarray:
+    """Keep the ``ceil(ξ·N)`` source transitions with the highest score (IGDF-style data filter).
+
+    Args:
+        scores: (N,) per-transition plausibility in the target (higher = more plausible), e.g. Δr of eq. 14.
+        xi: the kept fraction ξ ∈ (0, 1].
+
+    Returns a bool mask (N,) with exactly ``ceil(ξ·N)`` True entries. Ties at the boundary are broken by index
+    (the earlier transition is kept), so the mask is a deterministic function of ``scores``. Scale-free: any
+    strictly increasing transform of ``scores`` gives the same mask.
+    """
+    s = _scores("scores", scores)
+    xi = _fraction("xi", xi)
+    k = math.ceil(xi * len(s) - 1e-9)  # ξ·N exact up to float rounding (0.3 · 10 = 3.0000000000000004)
+    order = np.argsort(-s, kind="stable")  # (N,) highest first; stable: equal scores keep index order
+    mask = np.zeros(len(s), dtype=bool)
+    mask[order[:k]] = True
+    return mask
+
+
+def target_quantile_mask(scores: np.ndarray, target_scores: np.ndarray, quantile: float) -> np.ndarray:
+    """Keep the source transitions scoring at least the ``quantile``-level of the same score on target data.
+
+    ``keep_i = scores_i ≥ Q_p(target_scores)``, with ``Q_p`` numpy's linear-interpolation quantile. With
+    ``p = 0.05``: keep a source transition if it looks at least as target-like as all but the 5 % least
+    target-like *real* target transitions. Raises if nothing would be kept (a filter that empties the source
+    data is an error, not an empty dataset).
+    """
+    s = _scores("scores", scores)
+    t = _scores("target_scores", target_scores)
+    threshold = float(np.quantile(t, _probability("quantile", quantile)))
+    return _check_kept(s >= threshold, f"target-quantile filter (threshold {threshold:.6g} at quantile {quantile})")
+
+
+def source_filter_mask(
+    kind: str, scores: np.ndarray, target_scores: np.ndarray | None, *, xi: float, quantile: float
+) -> np.ndarray:
+    """The learner's source-data mask of filter ``kind`` (one of :data:`SOURCE_FILTERS`)."""
+    if kind == "none":
+        return np.ones(len(_scores("scores", scores, allow_empty=True)), dtype=bool)
+    if kind == "top-fraction":
+        return top_fraction_mask(scores, xi)
+    if kind == "target-quantile":
+        if target_scores is None:
+            raise ValueError("target-quantile filter: needs the scores of the target transitions")
+        return target_quantile_mask(scores, target_scores, quantile)
+    raise ValueError(f"source_filter: unknown filter {kind!r} (valid: {', '.join(SOURCE_FILTERS)})")
+
+
+# ------------------------------------------------------------------------------------ reward corrections
+def _reward_range(rewards: np.ndarray) -> tuple[float, float]:
+    r = _scores("rewards", rewards)
+    return float(r.std()), float(r.max() - r.min())
+
+
+def standardized_delta_reward(delta: np.ndarray, rewards: np.ndarray) -> np.ndarray:
+    """Δr on the reward's scale: ``clip(σ_r · (Δr − mean Δr) / σ_Δr, −w, w)``.
+
+    ``σ_r`` and ``w = max r − min r`` are the standard deviation and the range of the (source) rewards ``rewards``,
+    ``σ_Δr`` the standard deviation of ``delta``. A Δr that is the same for every transition (σ_Δr = 0) becomes
+    exactly 0; otherwise the result has the rewards' spread and lies in [−w, w], whatever the scale of eq. 14.
+    Returns float64 (N,).
+    """
+    d = _scores("delta", delta)
+    sigma_r, width = _reward_range(rewards)
+    if len(np.asarray(rewards)) != len(d):
+        raise ValueError(f"rewards: expected {len(d)} values (as delta), got {len(np.asarray(rewards))}")
+    centred = d - d.mean()
+    sigma_d = float(d.std())
+    # Below this relative spread Δr is constant up to float32 rounding of the classifier's output.
+    if sigma_d <= 1e-12 * max(1.0, float(np.abs(d).max())):
+        return np.zeros_like(d)
+    out: np.ndarray = np.clip(centred * (sigma_r / sigma_d), -width, width)
+    return out
+
+
+def clipped_delta_reward(delta: np.ndarray, rewards: np.ndarray) -> np.ndarray:
+    """Δr centred on its mean and clipped to ± the per-step reward range: ``clip(Δr − mean Δr, −w, w)``.
+
+    ``w = max r − min r`` of ``rewards``. Unlike :func:`standardized_delta_reward` it keeps Δr's own units (nats)
+    inside the range, so small differences stay as eq. 14 estimates them. A constant Δr becomes exactly 0.
+    """
+    d = _scores("delta", delta)
+    _, width = _reward_range(rewards)
+    if len(np.asarray(rewards)) != len(d):
+        raise ValueError(f"rewards: expected {len(d)} values (as delta), got {len(np.asarray(rewards))}")
+    centred = d - d.mean()
+    if float(np.abs(centred).max()) <= 1e-12 * max(1.0, float(np.abs(d).max())):
+        return np.zeros_like(d)
+    out: np.ndarray = np.clip(centred, -width, width)
+    return out
+
+
+def correct_delta_reward(kind: str, delta: np.ndarray, rewards: np.ndarray) -> np.ndarray:
+    """The reward correction ``kind`` (one of :data:`REWARD_CORRECTIONS`) of the eq. 14 estimate ``delta``.
+
+    ``eq14``: Δr as estimated (the paper); ``standardized`` / ``clipped``: the bounded versions above; ``none``:
+    no correction (raw source rewards). Returns float64 (N,).
+    """
+    if kind == "eq14":
+        return _scores("delta", delta, allow_empty=True).copy()
+    if kind == "none":
+        return np.zeros(len(_scores("delta", delta, allow_empty=True)))
+    if kind == "standardized":
+        return standardized_delta_reward(delta, rewards)
+    if kind == "clipped":
+        return clipped_delta_reward(delta, rewards)
+    raise ValueError(f"reward: unknown reward correction {kind!r} (valid: {', '.join(REWARD_CORRECTIONS)})")
+
+
+# -------------------------------------------------------------------------------------------- graph η
+def relative_eta(prob_source: np.ndarray, eta: float, xi: float) -> float:
+    """η for Algorithm 1 line 7 that keeps at least the top ξ_g of the source transitions by q_SAS.
+
+    ``η_rel = min(η, Q_{1−ξ_g}(q_SAS on source))`` (numpy's "lower" quantile, so it is one of the scores): a
+    transition enters the graph if ``q_SAS > η_rel``. Where the printed filter already keeps a ξ_g share or more,
+    nothing changes; where a shift the state reveals pushes every q_SAS on source data towards 0 — the printed
+    η = 0.5 then keeps none — the graph still receives the source transitions the classifier finds most
+    target-like. Because the comparison is strict, transitions tied at the threshold are left out.
+    """
+    p = _scores("prob_source", prob_source)
+    if (p < 0).any() or (p > 1).any():
+        i = int(np.flatnonzero((p < 0) | (p > 1))[0])
+        raise ValueError(f"prob_source: value {p[i]} at index {i} is not a probability")
+    if not (isinstance(eta, int | float) and 0.0 <= float(eta) < 1.0):
+        raise ValueError(f"eta: expected a probability in [0, 1), got {eta!r}")
+    xi = _fraction("graph_xi", xi)
+    # The graph keeps q_SAS > η (strict), so the level is the score just below the top ξ_g: the (1 − ξ_g)
+    # "lower" quantile. ξ_g = 1 asks for every transition: level 0 (q_SAS exactly 0 is still left out).
+    level = float(np.quantile(p, 1.0 - xi, method="lower")) if xi < 1.0 else 0.0
+    return min(float(eta), level)
+
+
+# -------------------------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class CorrectionConfig:
+    """How the bounded methods (``ours-filtered``, ``darc-filtered`` and their ablations) use the classifiers.
+
+    ``darc``, ``ours`` and the paper's ablations ignore this config: they always use eq. 14 as printed and the
+    absolute η. The same defaults serve the gridworld and the highway experiment.
+    """
+
+    reward: RewardCorrection = "standardized"
+    """Correction added to the kept source rewards: ``eq14`` (as printed), ``standardized`` (Δr centred, scaled to
+    the source rewards' std and clipped to their range), ``clipped`` (Δr centred, clipped to ± the reward range)
+    or ``none`` (raw source rewards)."""
+    source_filter: SourceFilter = "top-fraction"
+    """Which source transitions the learner sees: ``none`` (all), ``top-fraction`` (the top ``xi`` by
+    ``filter_score``; IGDF) or ``target-quantile`` (those scoring ≥ the ``target_quantile`` of the score on the
+    target data)."""
+    xi: float = 0.5
+    """ξ ∈ (0, 1]: share of the source transitions kept by the ``top-fraction`` filter (IGDF's default 0.5)."""
+    target_quantile: float = 0.05
+    """Quantile level p ∈ [0, 1] of the target data's scores used as threshold by the ``target-quantile`` filter."""
+    filter_score: FilterScore = "delta_r"
+    """Score that ranks the source transitions for the learner's filter: ``delta_r`` (eq. 14 — how plausible s'
+    is after (s, a) in the target, the dynamics evidence) or ``q_sas`` (q_SAS(target|s,a,s'), which also counts
+    how target-like the state is)."""
+    graph_eta: GraphEta = "relative"
+    """η of Algorithm 1 line 7: ``absolute`` (``graph.eta`` as printed) or ``relative``
+    (``min(graph.eta, quantile_{1−graph_xi} of q_SAS on the source data)``, see :func:`relative_eta`)."""
+    graph_xi: float = 0.5
+    """ξ_g ∈ (0, 1]: the relative η keeps at least this share of the source transitions in the graph."""
+
+    def __post_init__(self) -> None:
+        choices = (
+            ("reward", REWARD_CORRECTIONS),
+            ("source_filter", SOURCE_FILTERS),
+            ("filter_score", FILTER_SCORES),
+            ("graph_eta", GRAPH_ETAS),
+        )
+        for name, valid in choices:
+            if getattr(self, name) not in valid:
+                raise ValueError(f"{name}: unknown choice {getattr(self, name)!r} (valid: {', '.join(valid)})")
+        _fraction("xi", self.xi)
+        _fraction("graph_xi", self.graph_xi)
+        _probability("target_quantile", self.target_quantile)

@@ -1,0 +1,174 @@
+"""The bounded uses of the classifiers' evidence (shiftrl.corrections): hand-computed cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from shiftrl.corrections import (
+    CorrectionConfig,
+    clipped_delta_reward,
+    correct_delta_reward,
+    relative_eta,
+    source_filter_mask,
+    standardized_delta_reward,
+    target_quantile_mask,
+    top_fraction_mask,
+)
+
+# A perfectly separable toy pair: the classifiers are certain, so eq. 14 gives huge log-ratios (−40 … −10 nats)
+# against rewards in [0, 1].
+TOY_DELTA = np.array([-40.0, -30.0, -20.0, -10.0])
+TOY_REWARDS = np.array([0.0, 0.5, 1.0, 0.5])
+
+
+# --------------------------------------------------------------------------------------------- filters
+def test_top_fraction_keeps_the_known_top_set() -> None:
+    scores = np.array([0.3, -1.0, 2.0, 0.3, 5.0, -7.0])
+    # ξ = 0.5 of 6 → 3 kept: 5.0 (index 4), 2.0 (index 2), and the first of the tied 0.3s (index 0).
+    np.testing.assert_array_equal(top_fraction_mask(scores, 0.5), [True, False, True, False, True, False])
+    # ξ = 0.3 of 10 = 3 exactly (not 4 from 3.0000000000000004).
+    assert top_fraction_mask(np.arange(10.0), 0.3).sum() == 3
+    np.testing.assert_array_equal(np.flatnonzero(top_fraction_mask(np.arange(10.0), 0.3)), [7, 8, 9])
+    # ceil: ξ = 0.25 of 6 → 2 kept; ξ = 1 keeps all.
+    np.testing.assert_array_equal(np.flatnonzero(top_fraction_mask(scores, 0.25)), [2, 4])
+    assert top_fraction_mask(scores, 1.0).all()
+
+
+@given(arrays(np.int64, st.integers(1, 60), elements=st.integers(-50, 50)), st.floats(0.01, 1.0))
+@settings(max_examples=60, deadline=None)
+def test_top_fraction_is_scale_free_and_keeps_the_largest(scores: np.ndarray, xi: float) -> None:
+    scores = scores.astype(np.float64)
+    mask = top_fraction_mask(scores, xi)
+    assert mask.sum() == np.ceil(xi * len(scores) - 1e-9)
+    assert scores[mask].min() >= scores[~mask].max(initial=-np.inf)
+    # A strictly increasing transform (what a probability is to its log-odds) changes nothing.
+    np.testing.assert_array_equal(top_fraction_mask(np.exp(scores / 10.0), xi), mask)
+
+
+def test_target_quantile_threshold() -> None:
+    target = np.array([1.0, 2.0, 3.0, 4.0, 5.0])  # quantile 0.25 (linear) = 2.0
+    source = np.array([0.5, 2.0, 1.9, 9.0])
+    np.testing.assert_array_equal(target_quantile_mask(source, target, 0.25), [False, True, False, True])
+    np.testing.assert_array_equal(target_quantile_mask(source, target, 1.0), [False, False, False, True])
+
+
+def test_target_quantile_that_keeps_nothing_is_an_error() -> None:
+    with pytest.raises(ValueError, match="keeps no source transition"):
+        target_quantile_mask(np.array([-9.0, -8.0]), np.array([1.0, 2.0]), 0.05)
+
+
+def test_source_filter_mask_dispatch_and_bad_names() -> None:
+    s = np.array([1.0, 3.0, 2.0, 0.0])
+    np.testing.assert_array_equal(source_filter_mask("none", s, None, xi=0.5, quantile=0.1), [True] * 4)
+    np.testing.assert_array_equal(source_filter_mask("top-fraction", s, None, xi=0.5, quantile=0.1), [0, 1, 1, 0])
+    with pytest.raises(ValueError, match="unknown filter 'best'"):
+        source_filter_mask("best", s, None, xi=0.5, quantile=0.1)
+    with pytest.raises(ValueError, match="needs the scores of the target"):
+        source_filter_mask("target-quantile", s, None, xi=0.5, quantile=0.1)
+
+
+@pytest.mark.parametrize("xi", [0.0, -0.1, 1.5, float("nan"), True])
+def test_xi_outside_unit_interval_is_rejected(xi: float) -> None:
+    with pytest.raises(ValueError, match=r"xi: expected a fraction in \(0, 1\]"):
+        top_fraction_mask(np.ones(3), xi)
+    with pytest.raises(ValueError, match=r"xi: expected a fraction in \(0, 1\]"):
+        CorrectionConfig(xi=xi)
+
+
+@pytest.mark.parametrize("bad", [np.array([1.0, np.nan]), np.array([np.inf, 0.0])])
+def test_non_finite_scores_are_rejected(bad: np.ndarray) -> None:
+    with pytest.raises(ValueError, match=r"scores: value .* at index \d is not finite"):
+        top_fraction_mask(bad, 0.5)
+
+
+def test_shapes_and_empty_inputs() -> None:
+    with pytest.raises(ValueError, match=r"expected a 1-D array .* got shape \(2, 2\)"):
+        top_fraction_mask(np.ones((2, 2)), 0.5)
+    with pytest.raises(ValueError, match="empty"):
+        top_fraction_mask(np.zeros(0), 0.5)
+
+
+# ------------------------------------------------------------------------------------- reward corrections
+@pytest.mark.parametrize("fn", [standardized_delta_reward, clipped_delta_reward])
+def test_constant_delta_means_no_change_at_all(fn: object) -> None:
+    # No per-transition evidence: the same Δr everywhere (also a huge one) must not change any reward.
+    for value in (-4.8, 0.0, 10.0, -1e6):
+        out = fn(np.full(5, value), np.array([0.0, 1.0, 0.2, 0.7, 0.3]))  # type: ignore[operator]
+        np.testing.assert_array_equal(out, np.zeros(5))
+    # Float32 rounding of an otherwise constant classifier output is still constant.
+    out = fn(np.full(4, -4.8, np.float32), np.array([0.0, 1.0, 0.0, 1.0]))  # type: ignore[operator]
+    np.testing.assert_array_equal(out, np.zeros(4))
+
+
+def test_standardized_hand_computed() -> None:
+    # Δr: mean −25, std √125 = 11.1803…; rewards: std √0.125 = 0.35355…, range w = 1.
+    # (Δr − mean)/std·σ_r = [−15, −5, 5, 15]/11.1803·0.35355 = [−0.4743, −0.1581, 0.1581, 0.4743]
+    out = standardized_delta_reward(TOY_DELTA, TOY_REWARDS)
+    expected = np.array([-15.0, -5.0, 5.0, 15.0]) / np.sqrt(125.0) * np.sqrt(0.125)
+    np.testing.assert_allclose(out, expected, rtol=1e-12)
+    assert np.abs(out).max() <= 1.0  # within the per-step reward range, although eq. 14 is −40 … −10
+    # Outliers are clipped to ± the range: one wild value among many equal ones.
+    wild = standardized_delta_reward(np.array([0.0] * 9 + [-100.0]), np.array([0.0, 1.0] * 5))
+    assert wild.min() == -1.0 and np.all(wild[:9] > 0)
+
+
+def test_clipped_hand_computed() -> None:
+    # Δr − mean = [−15, −5, 5, 15], clipped to ± w = ±1.
+    np.testing.assert_array_equal(clipped_delta_reward(TOY_DELTA, TOY_REWARDS), [-1.0, -1.0, 1.0, 1.0])
+    np.testing.assert_allclose(
+        clipped_delta_reward(np.array([-0.2, 0.0, 0.2]), np.array([0.0, 1.0, 0.5])), [-0.2, 0.0, 0.2], atol=1e-15
+    )
+
+
+def test_toy_pair_eq14_huge_bounded_in_range() -> None:
+    eq14 = correct_delta_reward("eq14", TOY_DELTA, TOY_REWARDS)
+    np.testing.assert_array_equal(eq14, TOY_DELTA)  # the printed estimate, untouched
+    assert eq14.min() < -10 * (TOY_REWARDS.max() - TOY_REWARDS.min())
+    for kind in ("standardized", "clipped"):
+        out = correct_delta_reward(kind, TOY_DELTA, TOY_REWARDS)
+        assert np.all(np.abs(out) <= 1.0), kind
+        assert np.all(np.diff(out) >= 0), kind  # the ordering of the evidence is kept
+    np.testing.assert_array_equal(correct_delta_reward("none", TOY_DELTA, TOY_REWARDS), np.zeros(4))
+    with pytest.raises(ValueError, match="unknown reward correction 'scaled'"):
+        correct_delta_reward("scaled", TOY_DELTA, TOY_REWARDS)
+
+
+def test_reward_correction_length_mismatch() -> None:
+    with pytest.raises(ValueError, match=r"rewards: expected 4 values \(as delta\), got 3"):
+        standardized_delta_reward(TOY_DELTA, TOY_REWARDS[:3])
+
+
+# ---------------------------------------------------------------------------------------------- graph η
+def test_relative_eta_keeps_the_top_share_when_the_printed_eta_keeps_none() -> None:
+    prob = np.array([1e-9, 3e-6, 2e-7, 5e-8, 1e-5, 4e-9])  # perfectly separable: every q_SAS ≈ 0
+    eta = relative_eta(prob, 0.5, 0.5)
+    assert eta == 5e-8  # the 3rd smallest: "> η" keeps the 3 largest
+    np.testing.assert_array_equal(prob > eta, [False, True, True, False, True, False])
+    assert (prob > 0.5).sum() == 0  # the printed η keeps none
+
+
+def test_relative_eta_never_keeps_less_than_the_printed_eta() -> None:
+    prob = np.array([0.9, 0.8, 0.95, 0.7, 0.1])
+    assert relative_eta(prob, 0.5, 0.5) == 0.5  # the printed η already keeps 4 of 5 ≥ half
+    assert relative_eta(prob, 0.5, 1.0) == 0.0  # ξ_g = 1: everything with q_SAS > 0
+    with pytest.raises(ValueError, match="graph_xi"):
+        relative_eta(prob, 0.5, 0.0)
+    with pytest.raises(ValueError, match="not a probability"):
+        relative_eta(np.array([0.2, 1.5]), 0.5, 0.5)
+    with pytest.raises(ValueError, match="eta: expected a probability"):
+        relative_eta(prob, 1.0, 0.5)
+
+
+def test_config_rejects_unknown_names() -> None:
+    with pytest.raises(ValueError, match="reward: unknown choice 'scaled'"):
+        CorrectionConfig(reward="scaled")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="source_filter: unknown choice"):
+        CorrectionConfig(source_filter="top")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="graph_eta: unknown choice"):
+        CorrectionConfig(graph_eta="quantile")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="target_quantile"):
+        CorrectionConfig(target_quantile=1.5)
