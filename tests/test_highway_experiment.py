@@ -72,6 +72,11 @@ def test_smoke_sweep_through_cli(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     assert csv.startswith("method,series,iteration,")  # Figure 4 plots against the iteration
     assert ",eval_return," in csv and ",collisions_cumulative," in csv
 
+    # The references of the cached source data are in every record, the table and the return panel's CSV.
+    assert {r["references"]["random_cityway"]["episodes"] for r in records} == {2}
+    assert "random policy (city way)" in table and "source SAC policy (city way)" in table
+    assert "random policy (city way),eval_return,," in csv
+
     # Rerunning with a new output directory trains no SAC again: the source data come from the cache.
     res = CliRunner().invoke(app, [*args[:-3], "--out", str(tmp_path / "out2"), "--methods", "source", "-q"])
     assert res.exit_code == 0, res.output
@@ -93,6 +98,34 @@ def test_cache_reused_rebuilt_on_config_change(tmp_path: Path, sac_calls: list[i
     other_domain = replace(TINY, domains=hw.DomainsConfig(duration=2, source_speed_mean=32.0))
     hw.source_data(other_domain, tmp_path)
     assert len(sac_calls) == 3
+
+
+def test_budget_sweep_through_cli(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(hw.CACHE_ENV, str(tmp_path / "cache"))
+    out = tmp_path / "budget"
+    args = ["highway", "--preset", "smoke", "--seeds", "0", "--methods", "source,target", "--budgets", "100,50"]
+    res = CliRunner().invoke(app, [*args, "--out", str(out), "--backend", "inline", "-q"])
+    assert res.exit_code == 0, res.output
+    records = json.loads((out / "results.json").read_text())
+    # source ignores the target data: one run, at the smallest budget; target at both budgets
+    assert sorted((r["method"], r["n_initial_target"]) for r in records) == [
+        ("source", 50),
+        ("target", 50),
+        ("target", 100),
+    ]
+    table = (out / "table.md").read_text()
+    assert "| target | 50 | 170 |" in table and "| target | 100 | 220 |" in table  # budget + 2 × 60 extra
+    assert (out / "budget.png").stat().st_size > 0
+    assert ",final_score,100,220," in (out / "budget.csv").read_text()
+    res = CliRunner().invoke(app, ["report", str(out)])
+    assert res.exit_code == 0 and "budget" in res.output
+
+
+@pytest.mark.parametrize("budgets", ["0,100", "50,50", "x"])
+def test_bad_budgets_exit_2(tmp_path: Path, budgets: str) -> None:
+    res = CliRunner().invoke(app, ["highway", "--preset", "smoke", "--budgets", budgets, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "--budgets" in res.output
+    assert not (tmp_path / "o").exists()
 
 
 def test_references_are_stored_with_the_source_data(tmp_path: Path) -> None:

@@ -51,6 +51,15 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
+def _budgets(text: str) -> list[int]:
+    out = []
+    for item in _split(text, "budgets"):
+        if not item.isdigit() or int(item) == 0:
+            raise UserError(f"--budgets: expected positive integers, got {item!r} in {text!r}")
+        out.append(int(item))
+    return out
+
+
 def _methods(text: str) -> list[str]:
     from shiftrl.transfer import METHODS
 
@@ -188,16 +197,30 @@ def highway(
     set_: SetOpt = None,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
+    budgets: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated initial target budgets (random city-way transitions), e.g. 200,1000,2000,10000: "
+            "run every method at each and plot the final return against the total target interactions "
+            "(OUT/budget.png)."
+        ),
+    ] = None,
 ) -> None:
     """Figure 4 of the paper: highway-env expressway (fast traffic) → city way (slow traffic).
 
     The source data (a SAC run in the expressway) is cached on disk by its config and reused. Writes
-    OUT/results.json, OUT/table.md and OUT/figure4.png(+.csv).
+    OUT/results.json, OUT/table.md and OUT/figure4.png(+.csv); with --budgets, OUT/budget.png(+.csv) instead.
     """
     from shiftrl.experiments import highway as hw
 
     def go() -> None:
-        hw.sweep(**_sweep_options(preset, methods, seeds, out, backend, address, workers, set_, config, quiet))
+        options = _sweep_options(preset, methods, seeds, out, backend, address, workers, set_, config, quiet)
+        if budgets is None:
+            hw.sweep(**options)
+            return
+        from shiftrl.experiments import highway_budget
+
+        highway_budget.sweep(budgets=_budgets(budgets), **options)
 
     _run_guarded(go)
 

@@ -440,6 +440,7 @@ def run_highway(config: HighwayConfig, seed: int, progress: ProgressCallback | N
         "all": _episode_stats(source),
         "last_20pct": _episode_stats(source.subset(last)),
     }
+    record["n_initial_target"] = config.n_initial_target
     record["initial_target"] = _episode_stats(target.subset(slice(0, config.n_initial_target)))
     record["references"] = source_references(src_cfg)
     return record

@@ -30,6 +30,7 @@ class Experiment:
 _EXPERIMENTS: dict[str, str] = {
     "gridworld": "shiftrl.experiments.gridworld",
     "highway": "shiftrl.experiments.highway",
+    "highway-budget": "shiftrl.experiments.highway_budget",
 }
 
 
