@@ -199,7 +199,12 @@ def correct_source(
         keep = np.ones(len(source), dtype=bool)
     else:
         score = delta if correction.filter_score == "delta_r" else _scores("q_sas", source, classifier)
-        target_score = _scores(correction.filter_score, target, classifier)
+        # Only the target-quantile filter looks at the target data's scores.
+        target_score = (
+            _scores(correction.filter_score, target, classifier)
+            if correction.source_filter == "target-quantile"
+            else None
+        )
         keep = source_filter_mask(
             correction.source_filter, score, target_score, xi=correction.xi, quantile=correction.target_quantile
         )
