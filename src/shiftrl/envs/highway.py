@@ -22,6 +22,12 @@ same scene (positions, lanes, headings, IDM parameters), and only the speeds dif
 
 The module also gives the graph's embedding features for Kinematics observations (:func:`kinematics_features`)
 and a faster, output-identical Kinematics observation (``config["fast_observation"]``).
+
+``config["fast_simulation"]`` (default on) runs the traffic through :class:`FastRoad`, :class:`FastRoadNetwork` and
+:class:`FastIDMVehicle`: highway-env's own algorithms with the O(n²) neighbour search, the per-lane closest-lane
+search and numpy's scalar ``np.clip`` replaced by versions doing the same float64 operations, so every observation,
+reward and info is bit-identical to the stock code (``tests/test_highway_fast_sim.py``) at a fraction of the cost.
+Those shortcuts are exact only for straight axis-aligned lanes, which :meth:`FastRoadNetwork.freeze` asserts.
 """
 
 from __future__ import annotations
@@ -34,15 +40,20 @@ import numpy as np
 from highway_env import utils
 from highway_env.envs.common.observation import KinematicObservation
 from highway_env.envs.highway_env import HighwayEnvFast
-from highway_env.road.lane import AbstractLane
-from highway_env.road.road import Road, RoadNetwork
+from highway_env.road.lane import AbstractLane, StraightLane
+from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.utils import near_split
+from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
+from highway_env.vehicle.objects import RoadObject
 
 __all__ = [
     "DOMAINS",
     "NO_VEHICLE_GAP",
+    "FastIDMVehicle",
     "FastKinematicObservation",
+    "FastRoad",
+    "FastRoadNetwork",
     "SpeedShiftHighwayEnv",
     "kinematics_feature_names",
     "kinematics_features",
@@ -123,6 +134,239 @@ class FastKinematicObservation(KinematicObservation):  # type: ignore[misc]
         return table
 
 
+def exact_clip(x: float, low: float, high: float) -> float:
+    """``float(np.clip(x, low, high))`` for one scalar, bit for bit, without numpy's ~2 µs dispatch per call.
+
+    numpy 2's scalar clip keeps ``x`` unless it lies strictly outside ``[low, high]``, so ``x = -0.0`` with
+    ``low = 0`` stays ``-0.0`` and NaN stays NaN; these two comparisons do the same
+    (``tests/test_highway_env.py`` checks signed zeros, infinities and NaN against ``np.clip``).
+    """
+    if x < low:
+        return float(low)
+    if x > high:
+        return float(high)
+    return float(x)
+
+
+class FastRoadNetwork(RoadNetwork):  # type: ignore[misc]
+    """A road network of straight, axis-aligned lanes with an exact, loop-free ``get_closest_lane_index``.
+
+    Every vehicle asks for its closest lane after each frame (``Vehicle.on_state_update``). The stock method
+    calls ``distance_with_heading`` per lane (a ``local_coordinates`` with two ``np.dot`` each). Here the lane
+    constants are read once and the same float64 operations run on plain floats. That is exact because each lane's
+    ``direction`` and ``direction_lateral`` hold only 0 and ±1: every product in the stock dot products is exact,
+    so the dot product's summation order (BLAS, FMA) cannot change its value. :meth:`freeze` asserts that.
+    """
+
+    _lanes: list[tuple[LaneIndex, float, float, float, float, float, float, float]] | None = None
+    _heading: Any = None
+
+    def freeze(self) -> FastRoadNetwork:
+        """Check the lanes allow the exact shortcuts and cache their constants; call after the last ``add_lane``."""
+        lanes = []
+        headings = set()
+        for _from, to_dict in self.graph.items():
+            for _to, lane_list in to_dict.items():
+                for _id, lane in enumerate(lane_list):
+                    if type(lane) is not StraightLane:
+                        raise TypeError(f"FastRoadNetwork: lane {(_from, _to, _id)} is a {type(lane).__name__}")
+                    axes = np.concatenate([lane.direction, lane.direction_lateral])
+                    if not np.all(np.isin(np.abs(axes), (0.0, 1.0))):
+                        raise ValueError(f"FastRoadNetwork: lane {(_from, _to, _id)} is not axis-aligned")
+                    (x0, y0), (dx, dy), (lx, ly) = lane.start, lane.direction, lane.direction_lateral
+                    lanes.append(
+                        (
+                            (_from, _to, _id),
+                            float(x0),
+                            float(y0),
+                            float(dx),
+                            float(dy),
+                            float(lx),
+                            float(ly),
+                            float(lane.length),
+                        )
+                    )
+                    headings.add(float(lane.heading))
+        if len(headings) != 1:
+            raise ValueError(f"FastRoadNetwork: lanes must share one heading, got {sorted(headings)}")
+        self._lanes = lanes
+        # The stock local_angle subtracts the np.float64 lane heading; keep that type for the same remainder op.
+        self._heading = self.get_lane(lanes[0][0]).heading
+        return self
+
+    def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None) -> LaneIndex:
+        lanes = self._lanes
+        if lanes is None:
+            return super().get_closest_lane_index(position, heading)
+        px, py = float(position[0]), float(position[1])
+        # ``distance_with_heading``'s angle term, the same for every lane as they share one heading.
+        angle = None if heading is None else 1.0 * np.abs(utils.wrap_to_pi(heading - self._heading))
+        best_index: LaneIndex | None = None
+        best = math.inf
+        for index, x0, y0, dx, dy, lx, ly, length in lanes:
+            ox, oy = px - x0, py - y0
+            s = ox * dx + oy * dy
+            r = ox * lx + oy * ly
+            # AbstractLane.distance(_with_heading): the same terms, added in the same order.
+            d = abs(r) + max(s - length, 0) + max(0 - s, 0)
+            if angle is not None:
+                d = d + angle
+            if d != d:  # np.argmin returns the first NaN
+                return index
+            if best_index is None or d < best:  # np.argmin: the first of equal minima
+                best_index, best = index, d
+        assert best_index is not None
+        return best_index
+
+
+class FastRoad(Road):  # type: ignore[misc]
+    """A :class:`highway_env.road.road.Road` whose ``neighbour_vehicles`` reuses one frame's lane coordinates.
+
+    In ``Road.act`` every vehicle asks for its front and rear neighbours on one to three lanes, and the stock method
+    recomputes every other vehicle's lane coordinates for each question: O(n²) ``local_coordinates`` calls per frame,
+    a third of the simulation time. No position changes during ``act`` (only actions, target lanes and timers do),
+    so this class computes each lane's coordinates of all vehicles once per ``act`` (vectorised; exact for the
+    axis-aligned lanes :class:`FastRoadNetwork` asserts) and runs the stock search loop over them, with the same
+    comparisons in the same vehicle order, hence the same neighbours. Outside ``act`` it is the stock method.
+    """
+
+    _frame: dict[LaneIndex, tuple[list[float], list[tuple[RoadObject, float]]]] | None = None
+    _positions: np.ndarray | None = None
+    _slot: dict[int, int] | None = None
+
+    def act(self) -> None:
+        if self.objects or self.neighbour_vehicles_connected_lanes or not isinstance(self.network, FastRoadNetwork):
+            super().act()
+            return
+        self._begin_frame()
+        try:
+            super().act()
+        finally:
+            self._end_frame()
+
+    def _begin_frame(self) -> None:
+        """Snapshot the positions; from now on until :meth:`_end_frame` no vehicle may move."""
+        self._positions = np.array([v.position for v in self.vehicles], dtype=np.float64).reshape(-1, 2)
+        self._slot = {id(v): i for i, v in enumerate(self.vehicles)}
+        self._frame = {}
+
+    def _end_frame(self) -> None:
+        self._frame = self._positions = self._slot = None
+
+    def _lane_frame(self, lane_index: LaneIndex) -> tuple[list[float], list[tuple[RoadObject, float]]]:
+        """Longitudinal coordinate of every vehicle on the lane, and the (vehicle, s) pairs ``on_lane`` accepts."""
+        assert self._frame is not None and self._positions is not None
+        frame = self._frame.get(lane_index)
+        if frame is None:
+            lane = self.network.get_lane(lane_index)
+            delta = self._positions - lane.start  # as StraightLane.local_coordinates
+            # Exact products (0, ±1 factors), so this equals np.dot(delta, direction) whatever its summation order.
+            s = delta[:, 0] * lane.direction[0] + delta[:, 1] * lane.direction[1]
+            lat = delta[:, 0] * lane.direction_lateral[0] + delta[:, 1] * lane.direction_lateral[1]
+            # AbstractLane.on_lane(margin=1), StraightLane.width_at = width.
+            on = (
+                (np.abs(lat) <= lane.width / 2 + 1)
+                & (-lane.VEHICLE_LENGTH <= s)
+                & (s < lane.length + lane.VEHICLE_LENGTH)
+            )
+            s_list: list[float] = s.tolist()
+            frame = (s_list, [(v, s_list[i]) for i, v in enumerate(self.vehicles) if on[i]])
+            self._frame[lane_index] = frame
+        return frame
+
+    def neighbour_vehicles(
+        self, vehicle: RoadObject, lane_index: LaneIndex | None = None
+    ) -> tuple[RoadObject | None, RoadObject | None]:
+        if self._frame is None:
+            stock: tuple[RoadObject | None, RoadObject | None] = super().neighbour_vehicles(vehicle, lane_index)
+            return stock
+        lane_index = lane_index or vehicle.lane_index
+        if not lane_index:
+            return None, None
+        s_all, on_lane = self._lane_frame(lane_index)
+        assert self._slot is not None
+        slot = self._slot.get(id(vehicle))
+        if slot is not None and self.vehicles[slot] is vehicle:
+            s = s_all[slot]
+        else:  # not one of the road's vehicles: the stock computation
+            s = self.network.get_lane(lane_index).local_coordinates(vehicle.position)[0]
+        s_front = s_rear = None
+        v_front = v_rear = None
+        for v, s_v in on_lane:  # the stock loop: same order, same comparisons
+            if v is vehicle:
+                continue
+            if s <= s_v and (s_front is None or s_v <= s_front):
+                s_front = s_v
+                v_front = v
+            if s_v < s and (s_rear is None or s_v > s_rear):
+                s_rear = s_v
+                v_rear = v
+        return v_front, v_rear
+
+
+class FastIDMVehicle(IDMVehicle):  # type: ignore[misc]
+    """:class:`IDMVehicle` with numpy's scalar ``np.clip`` replaced by :func:`exact_clip`; otherwise stock.
+
+    ``np.clip`` on one float costs ~2 µs of dispatch and is called five times per vehicle per frame. The
+    transcendental functions (``np.arcsin``, ``np.arctan``, ``np.tan``, ``np.power``) and ``np.dot`` stay numpy
+    calls on purpose: ``math``'s versions may round differently from numpy's SIMD ones.
+    """
+
+    def act(self, action: dict[str, Any] | str | None = None) -> None:
+        if self.crashed:
+            return
+        command: dict[str, float] = {}
+        self.follow_road()
+        if self.enable_lane_change:
+            self.change_lane_policy()
+        command["steering"] = exact_clip(
+            self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE
+        )
+        front_vehicle, rear_vehicle = self.road.neighbour_vehicles(self, self.lane_index)
+        command["acceleration"] = self.acceleration(
+            ego_vehicle=self, front_vehicle=front_vehicle, rear_vehicle=rear_vehicle
+        )
+        if self.lane_index != self.target_lane_index:
+            front_vehicle, rear_vehicle = self.road.neighbour_vehicles(self, self.target_lane_index)
+            target_idm_acceleration = self.acceleration(
+                ego_vehicle=self, front_vehicle=front_vehicle, rear_vehicle=rear_vehicle
+            )
+            command["acceleration"] = min(command["acceleration"], target_idm_acceleration)
+        command["acceleration"] = exact_clip(command["acceleration"], -self.ACC_MAX, self.ACC_MAX)
+        Vehicle.act(self, command)  # as IDMVehicle.act: skip ControlledVehicle.act
+
+    def acceleration(
+        self, ego_vehicle: Any, front_vehicle: Vehicle | None = None, rear_vehicle: Vehicle | None = None
+    ) -> float:
+        if not ego_vehicle or not isinstance(ego_vehicle, Vehicle):
+            return 0
+        ego_target_speed = getattr(ego_vehicle, "target_speed", 0)
+        if ego_vehicle.lane and ego_vehicle.lane.speed_limit is not None:
+            ego_target_speed = exact_clip(ego_target_speed, 0, ego_vehicle.lane.speed_limit)
+        acceleration = self.COMFORT_ACC_MAX * (
+            1 - np.power(max(ego_vehicle.speed, 0) / abs(utils.not_zero(ego_target_speed)), self.DELTA)
+        )
+        if front_vehicle:
+            d = ego_vehicle.lane_distance_to(front_vehicle)
+            acceleration -= self.COMFORT_ACC_MAX * np.power(
+                self.desired_gap(ego_vehicle, front_vehicle) / utils.not_zero(d), 2
+            )
+        return acceleration  # type: ignore[no-any-return]  # np.float64, as the stock method returns
+
+    def steering_control(self, target_lane_index: LaneIndex) -> float:
+        target_lane = self.road.network.get_lane(target_lane_index)
+        lane_coords = target_lane.local_coordinates(self.position)
+        lane_next_coords = lane_coords[0] + self.speed * self.TAU_PURSUIT
+        lane_future_heading = target_lane.heading_at(lane_next_coords)
+        lateral_speed_command = -self.KP_LATERAL * lane_coords[1]
+        heading_command = np.arcsin(exact_clip(lateral_speed_command / utils.not_zero(self.speed), -1, 1))
+        heading_ref = lane_future_heading + exact_clip(heading_command, -np.pi / 4, np.pi / 4)
+        heading_rate_command = self.KP_HEADING * utils.wrap_to_pi(heading_ref - self.heading)
+        slip_angle = np.arcsin(exact_clip(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate_command, -1, 1))
+        steering_angle = np.arctan(2 * np.tan(slip_angle))
+        return exact_clip(steering_angle, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)
+
+
 def _check_number(config: Mapping[str, Any], key: str, *, low: float | None = None, strict: bool = False) -> float:
     value = config[key]
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
@@ -169,11 +413,9 @@ def _validate_config(config: Mapping[str, Any]) -> None:
     lanes = config["lanes_count"]
     if isinstance(lanes, bool) or not isinstance(lanes, int | np.integer) or lanes < 1:
         raise ValueError(f"SpeedShiftHighwayEnv: config['lanes_count'] must be an int >= 1, got {lanes!r}")
-    if not isinstance(config["fast_observation"], bool):
-        raise TypeError(
-            "SpeedShiftHighwayEnv: config['fast_observation'] must be a bool, "
-            f"got {type(config['fast_observation']).__name__}"
-        )
+    for key in ("fast_observation", "fast_simulation"):
+        if not isinstance(config[key], bool):
+            raise TypeError(f"SpeedShiftHighwayEnv: config[{key!r}] must be a bool, got {type(config[key]).__name__}")
 
 
 class SpeedShiftHighwayEnv(HighwayEnvFast):  # type: ignore[misc]
@@ -212,6 +454,7 @@ class SpeedShiftHighwayEnv(HighwayEnvFast):  # type: ignore[misc]
                 "reference_speed": 25.0,  # [m/s] speed used for spawn spacing, the same in every domain
                 "road_speed_limit": 40.0,  # [m/s] lane limit; IDM caps target speeds to it (stock: 30)
                 "fast_observation": True,  # FastKinematicObservation: identical output, no pandas
+                "fast_simulation": True,  # FastRoad / FastRoadNetwork / FastIDMVehicle: identical output
             }
         )
         return config
@@ -229,10 +472,16 @@ class SpeedShiftHighwayEnv(HighwayEnvFast):  # type: ignore[misc]
 
     def _create_road(self) -> None:
         """A straight road whose speed limit is ``road_speed_limit`` (IDM caps target speeds to it)."""
-        self.road = Road(
-            network=RoadNetwork.straight_road_network(
-                self.config["lanes_count"], speed_limit=float(self.config["road_speed_limit"])
-            ),
+        fast = self.config["fast_simulation"]
+        network = RoadNetwork.straight_road_network(
+            self.config["lanes_count"],
+            speed_limit=float(self.config["road_speed_limit"]),
+            net=FastRoadNetwork() if fast else None,
+        )
+        if fast:
+            network.freeze()
+        self.road = (FastRoad if fast else Road)(
+            network=network,
             np_random=self.np_random,
             record_history=self.config["show_trajectories"],
             neighbour_vehicles_connected_lanes=self.config["neighbour_vehicles_connected_lanes"],
@@ -241,6 +490,8 @@ class SpeedShiftHighwayEnv(HighwayEnvFast):  # type: ignore[misc]
     def _create_vehicles(self) -> None:
         """``HighwayEnvFast._create_vehicles`` with placement at ``reference_speed``, then the domain's speeds."""
         other_vehicles_type = utils.class_from_path(self.config["other_vehicles_type"])
+        if self.config["fast_simulation"] and other_vehicles_type is IDMVehicle:
+            other_vehicles_type = FastIDMVehicle
         other_per_controlled = near_split(self.config["vehicles_count"], num_bins=self.config["controlled_vehicles"])
         reference_speed = float(self.config["reference_speed"])
 
