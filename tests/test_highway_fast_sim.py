@@ -19,6 +19,7 @@ from shiftrl.envs.highway import (
     FastRoad,
     FastRoadNetwork,
     SpeedShiftHighwayEnv,
+    _norm,
     exact_clip,
 )
 
@@ -60,7 +61,8 @@ def _same_info(a: dict[str, Any], b: dict[str, Any], *, at_reset: bool) -> None:
 @pytest.mark.parametrize("action_config", [{}, CONTINUOUS], ids=["discrete", "continuous"])
 def test_fast_simulation_is_bit_identical(domain: str, action_config: dict[str, Any]) -> None:
     fast = SpeedShiftHighwayEnv(domain, {**SHORT, **action_config, "fast_simulation": True})
-    stock = SpeedShiftHighwayEnv(domain, {**SHORT, **action_config, "fast_simulation": False})
+    stock_config = {**SHORT, **action_config, "fast_simulation": False, "fast_observation": False}
+    stock = SpeedShiftHighwayEnv(domain, stock_config)  # highway-env's code all the way, pandas observation too
     rng = np.random.default_rng(3)
     obs_f, info_f = fast.reset(seed=11)
     obs_s, info_s = stock.reset(seed=11)
@@ -93,6 +95,8 @@ def test_fast_simulation_is_bit_identical(domain: str, action_config: dict[str, 
             at_reset = True
     assert obs_f.tobytes() == obs_s.tobytes()
     assert episodes >= 3  # several episodes, i.e. several resets of the shared generator stream
+    if not action_config:
+        assert crashes >= 1  # random discrete driving crashes: the collision handling is exercised too
 
 
 def test_fast_simulation_chooses_the_same_neighbours_mid_episode() -> None:
@@ -182,3 +186,37 @@ def test_neighbour_ties_and_lane_edges_match_stock() -> None:
     assert all(a[0] is b[0] and a[1] is b[1] for a, b in zip(fast, stock, strict=True))
     # The scene really exercises ties: vehicle 0's front on its lane is one of the two at x = 20 (the last one).
     assert stock[0][0] is road.vehicles[2] and stock[0][1] is road.vehicles[3]
+
+
+def test_close_objects_to_matches_stock_also_at_the_perception_boundary() -> None:
+    env = SpeedShiftHighwayEnv("expressway", {"fast_simulation": True})
+    env.reset(seed=2)
+    for _ in range(5):
+        env.step(3)
+    road = env.road
+    ego = road.vehicles[0]
+    # Exactly at, just inside and just beyond the 200 m perception distance: the guard band defers to numpy.
+    for dx in (200.0, np.nextafter(200.0, 0.0), np.nextafter(200.0, 300.0), -200.0):
+        road.vehicles.append(IDMVehicle(road, ego.position + np.array([dx, 0.0]), speed=20.0))
+    road.vehicles.append(IDMVehicle(road, ego.position + np.array([120.0, 160.0]), speed=20.0))  # 3-4-5: 200 m
+    distance = env.PERCEPTION_DISTANCE
+    for v in road.vehicles:
+        for see_behind in (True, False):
+            for sort in (True, False):
+                for count in (None, 4):
+                    fast = road.close_objects_to(v, distance, count=count, see_behind=see_behind, sort=sort)
+                    stock = Road.close_objects_to(road, v, distance, count=count, see_behind=see_behind, sort=sort)
+                    assert len(fast) == len(stock) and all(a is b for a, b in zip(fast, stock, strict=True))
+    near = road.close_objects_to(ego, distance, see_behind=True, sort=False)
+    assert road.vehicles[-5] not in near and road.vehicles[-4] in near and road.vehicles[-3] not in near
+
+
+def test_norm_stand_in_compares_like_numpy() -> None:
+    rng = np.random.default_rng(0)
+    cases = [(np.array([x, y]), np.array([0.0, 0.0])) for x, y in rng.uniform(-300, 300, size=(200, 2))]
+    cases += [(np.array([200.0, 0.0]), np.zeros(2)), (np.array([120.0, 160.0]), np.zeros(2))]
+    cases += [(np.array([np.nan, 0.0]), np.zeros(2)), (np.array([np.inf, 0.0]), np.zeros(2))]
+    for a, b in cases:
+        for t in (200.0, 150.0, float(np.linalg.norm(a - b))):
+            n = _norm(a, b, t)
+            assert (n < t) == (np.linalg.norm(a - b) < t) and (n > t) == (np.linalg.norm(a - b) > t)

@@ -69,6 +69,34 @@ _EGO_INITIAL_SPEED = 25.0
 """highway-env's hard-coded ego initial speed [m/s] (kept: it is the same in both domains)."""
 
 
+_ROW_FEATURES = ("presence", "x", "y", "vx", "vy")
+"""The ``Vehicle.to_dict`` entries :func:`_kinematic_rows` computes directly (the Kinematics default)."""
+
+
+def _kinematic_rows_apply(features: Sequence[str], vehicles: Sequence[Any]) -> bool:
+    return all(f in _ROW_FEATURES for f in features) and all(
+        type(v).to_dict is Vehicle.to_dict and _stock_direction(v) for v in vehicles
+    )
+
+
+def _kinematic_rows(features: Sequence[str], vehicles: Sequence[Vehicle], *, relative: bool) -> np.ndarray:
+    """The ``[d[f] for f in features]`` rows of ``Vehicle.to_dict`` (first vehicle absolute, the others relative to
+    it unless ``relative`` is False), without building three dicts and a dozen arrays per vehicle.
+
+    Same float64 operations: ``x, y = position``, ``vx, vy = speed * [np.cos(h), np.sin(h)]``, minus the
+    origin's values.
+    """
+    rows = []
+    for v in vehicles:
+        h, speed, p = v.heading, v.speed, v.position
+        rows.append((1.0, p[0], p[1], speed * np.cos(h), speed * np.sin(h)))
+    if relative and len(rows) > 1:
+        _, ox, oy, ovx, ovy = rows[0]
+        rows[1:] = [(pr, x - ox, y - oy, vx - ovx, vy - ovy) for pr, x, y, vx, vy in rows[1:]]
+    columns = [_ROW_FEATURES.index(f) for f in features]
+    return np.array([[row[j] for j in columns] for row in rows], dtype=np.float64)
+
+
 class FastKinematicObservation(KinematicObservation):  # type: ignore[misc]
     """highway-env's ``Kinematics`` observation without pandas: the same numbers, about 2–3× cheaper.
 
@@ -94,14 +122,16 @@ class FastKinematicObservation(KinematicObservation):  # type: ignore[misc]
             sort=self.order == "sorted",
             vehicles_only=not self.include_obstacles,
         )
-        records = [ego.to_dict()]
-        if close:
-            origin = ego if not self.absolute else None
-            records += [
-                v.to_dict(origin, observe_intentions=self.observe_intentions) for v in close[-self.vehicles_count + 1 :]
-            ]
-        # (rows, F) float64, the dtype pandas' DataFrame.values yields for these int/float columns.
-        table = np.array([[d[f] for f in self.features] for d in records], dtype=np.float64)
+        observed = [ego, *close[-self.vehicles_count + 1 :]] if close else [ego]
+        if isinstance(self.env.road, FastRoad) and _kinematic_rows_apply(self.features, observed):
+            table = _kinematic_rows(self.features, observed, relative=not self.absolute)
+        else:
+            records = [ego.to_dict()]
+            if close:
+                origin = ego if not self.absolute else None
+                records += [v.to_dict(origin, observe_intentions=self.observe_intentions) for v in observed[1:]]
+            # (rows, F) float64, the dtype pandas' DataFrame.values yields for these int/float columns.
+            table = np.array([[d[f] for f in self.features] for d in records], dtype=np.float64)
         if self.normalize:
             table = self._normalize_array(table)
         if table.shape[0] < self.vehicles_count:
@@ -159,6 +189,7 @@ class FastRoadNetwork(RoadNetwork):  # type: ignore[misc]
     """
 
     _lanes: list[tuple[LaneIndex, float, float, float, float, float, float, float]] | None = None
+    _axes: dict[int, tuple[float, float, float, float]] | None = None
     _heading: Any = None
 
     def freeze(self) -> FastRoadNetwork:
@@ -190,6 +221,7 @@ class FastRoadNetwork(RoadNetwork):  # type: ignore[misc]
         if len(headings) != 1:
             raise ValueError(f"FastRoadNetwork: lanes must share one heading, got {sorted(headings)}")
         self._lanes = lanes
+        self._axes = {id(self.get_lane(index)): (x0, y0, dx, dy) for index, x0, y0, dx, dy, *_ in lanes}
         # The stock local_angle subtracts the np.float64 lane heading; keep that type for the same remainder op.
         self._heading = self.get_lane(lanes[0][0]).heading
         return self
@@ -217,6 +249,50 @@ class FastRoadNetwork(RoadNetwork):  # type: ignore[misc]
                 best_index, best = index, d
         assert best_index is not None
         return best_index
+
+
+def _lane_distance(ego: RoadObject, other: RoadObject) -> float:
+    """``ego.lane_distance_to(other)`` on plain floats when ``ego.lane`` is a frozen :class:`FastRoadNetwork` lane.
+
+    The stock method is the difference of two ``local_coordinates(...)[0]``, each a dot product with exact
+    products (axis-aligned lane), so the same subtractions and products give the same value up to the sign of an
+    exact zero, which none of the callers (comparisons, ``abs``, ``utils.not_zero``) can see.
+    """
+    road = ego.road
+    network = road.network if road is not None else None
+    if other and isinstance(network, FastRoadNetwork) and type(ego).lane_distance_to is RoadObject.lane_distance_to:
+        axes = network._axes.get(id(ego.lane)) if network._axes is not None else None
+        if axes is not None:
+            x0, y0, dx, dy = axes
+            po, pe = other.position, ego.position
+            s_other = (float(po[0]) - x0) * dx + (float(po[1]) - y0) * dy
+            return s_other - ((float(pe[0]) - x0) * dx + (float(pe[1]) - y0) * dy)
+    distance: float = ego.lane_distance_to(other)
+    return distance
+
+
+def _stock_direction(v: RoadObject) -> bool:
+    """Whether ``v.direction`` / ``v.velocity`` are highway-env's (``[cos h, sin h]``, ``speed * direction``)."""
+    cls = type(v)
+    return cls.direction is RoadObject.direction and cls.velocity in (RoadObject.velocity, Vehicle.velocity)
+
+
+_RELATIVE_EPS = 1e-9
+"""Relative guard band of the float Euclidean distance against ``np.linalg.norm`` (which may round differently,
+e.g. by a fused multiply-add, but by far less than this): outside the band the comparison's outcome is certain."""
+
+
+def _norm(a: np.ndarray, b: np.ndarray, threshold: float) -> float:
+    """A stand-in for ``np.linalg.norm(a - b)`` that compares with ``threshold`` exactly as the numpy value does.
+
+    The float Euclidean distance is used when it is clearly on one side of ``threshold``; within the guard band
+    (or for non-finite input) the numpy value itself is returned.
+    """
+    dx, dy = float(a[0]) - float(b[0]), float(a[1]) - float(b[1])
+    n = math.sqrt(dx * dx + dy * dy)
+    if abs(n - threshold) > _RELATIVE_EPS * abs(threshold):  # False for NaN
+        return n
+    return float(np.linalg.norm(a - b))
 
 
 class FastRoad(Road):  # type: ignore[misc]
@@ -251,7 +327,88 @@ class FastRoad(Road):  # type: ignore[misc]
         self._frame = {}
 
     def _end_frame(self) -> None:
-        self._frame = self._positions = self._slot = None
+        self._frame = self._positions = self._slot = self._directions = None
+
+    _directions: dict[int, np.ndarray] | None = None
+
+    def direction_of(self, v: RoadObject) -> np.ndarray:
+        """``v.direction`` (a fresh ``[cos h, sin h]`` per call in highway-env), computed once per ``act`` frame.
+
+        The headings do not change during ``act``; the cached array holds the very values the property returns.
+        """
+        slot = self._slot.get(id(v)) if self._slot is not None else None
+        if slot is None or self.vehicles[slot] is not v or not _stock_direction(v):
+            direction: np.ndarray = v.direction
+            return direction
+        if self._directions is None:
+            self._directions = {}
+        cached = self._directions.get(slot)
+        if cached is None:
+            cached = self._directions[slot] = np.array([np.cos(v.heading), np.sin(v.heading)])
+        return cached
+
+    def step(self, dt: float) -> None:
+        """``Road.step`` without the calls that cannot do anything.
+
+        ``RoadObject.handle_collisions`` returns at once unless one of the pair checks collisions (the fast variant:
+        only the ego), and does nothing when its spherical pre-check finds the pair apart. Those pairs are skipped
+        (the pre-check decided via :func:`_norm`); every other pair is handled in the stock order.
+        """
+        vehicles = self.vehicles
+        stock_collisions = all(
+            type(v).handle_collisions is RoadObject.handle_collisions
+            and type(v)._is_colliding is RoadObject._is_colliding
+            for v in vehicles
+        )
+        if self.objects or not stock_collisions:
+            super().step(dt)
+            return
+        for vehicle in vehicles:
+            vehicle.step(dt)
+        n = len(vehicles)
+        checkers = [j for j, v in enumerate(vehicles) if v.check_collisions]
+        for i, vehicle in enumerate(vehicles):
+            others = range(i + 1, n) if vehicle.check_collisions else [j for j in checkers if j > i]
+            for j in others:
+                other = vehicles[j]
+                if not (vehicle.collidable and other.collidable):
+                    continue
+                # RoadObject._is_colliding's pre-check: far apart means no intersection and no effect at all.
+                reach = (vehicle.diagonal + other.diagonal) / 2 + vehicle.speed * dt
+                if _norm(other.position, vehicle.position, reach) > reach:
+                    continue
+                vehicle.handle_collisions(other, dt)
+
+    def close_objects_to(
+        self,
+        vehicle: RoadObject,
+        distance: float,
+        count: int | None = None,
+        see_behind: bool = True,
+        sort: bool = True,
+        vehicles_only: bool = False,
+    ) -> list[RoadObject]:
+        """``Road.close_objects_to``: the same filters, order and sort key, decided on floats (exactly, see
+        :func:`_norm` and :func:`_lane_distance`)."""
+        vehicles = [
+            v
+            for v in self.vehicles
+            if v is not vehicle
+            and _norm(v.position, vehicle.position, distance) < distance
+            and (see_behind or -2 * vehicle.LENGTH < _lane_distance(vehicle, v))
+        ]
+        obstacles = [
+            o
+            for o in self.objects
+            if np.linalg.norm(o.position - vehicle.position) < distance
+            and -2 * vehicle.LENGTH < vehicle.lane_distance_to(o)
+        ]
+        objects_ = vehicles if vehicles_only else vehicles + obstacles
+        if sort:
+            objects_ = sorted(objects_, key=lambda o: abs(_lane_distance(vehicle, o)))
+        if count is not None:
+            objects_ = objects_[:count]
+        return objects_
 
     def _lane_frame(self, lane_index: LaneIndex) -> tuple[list[float], list[tuple[RoadObject, float]]]:
         """Longitudinal coordinate of every vehicle on the lane, and the (vehicle, s) pairs ``on_lane`` accepts."""
@@ -347,11 +504,30 @@ class FastIDMVehicle(IDMVehicle):  # type: ignore[misc]
             1 - np.power(max(ego_vehicle.speed, 0) / abs(utils.not_zero(ego_target_speed)), self.DELTA)
         )
         if front_vehicle:
-            d = ego_vehicle.lane_distance_to(front_vehicle)
+            d = _lane_distance(ego_vehicle, front_vehicle)
             acceleration -= self.COMFORT_ACC_MAX * np.power(
                 self.desired_gap(ego_vehicle, front_vehicle) / utils.not_zero(d), 2
             )
         return acceleration  # type: ignore[no-any-return]  # np.float64, as the stock method returns
+
+    def desired_gap(self, ego_vehicle: Vehicle, front_vehicle: Vehicle | None = None, projected: bool = True) -> float:
+        road = self.road
+        if not (projected and isinstance(road, FastRoad) and _stock_direction(ego_vehicle)):
+            stock: float = super().desired_gap(ego_vehicle, front_vehicle, projected)
+            return stock
+        assert front_vehicle is not None
+        d0 = self.DISTANCE_WANTED
+        tau = self.TIME_WANTED
+        ab = -self.COMFORT_ACC_MAX * self.COMFORT_ACC_MIN
+        ego_direction = road.direction_of(ego_vehicle)
+        if _stock_direction(front_vehicle):
+            front_velocity = front_vehicle.speed * road.direction_of(front_vehicle)
+        else:
+            front_velocity = front_vehicle.velocity
+        # The stock np.dot on the same two arrays (ego.velocity is speed * direction): its rounding is kept.
+        dv = np.dot(ego_vehicle.speed * ego_direction - front_velocity, ego_direction)
+        d_star = d0 + ego_vehicle.speed * tau + ego_vehicle.speed * dv / (2 * np.sqrt(ab))
+        return d_star  # type: ignore[no-any-return]
 
     def steering_control(self, target_lane_index: LaneIndex) -> float:
         target_lane = self.road.network.get_lane(target_lane_index)
