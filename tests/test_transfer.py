@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from shiftrl.corrections import CorrectionConfig
+from shiftrl.corrections import CorrectionConfig, top_fraction_mask
 from shiftrl.data import TransitionDataset
 from shiftrl.envs.gridworld import GridWorld
 from shiftrl.experiments.gridworld import PRESETS, make_source_data, make_target_data, run_gridworld
@@ -92,6 +92,18 @@ def test_correct_source_filters_and_bounds_the_rewards() -> None:
     # eq14 inside the bounded method is the printed relabelling on the kept part.
     out, _ = correct_source(varied, tgt, stub, CorrectionConfig(reward="eq14", source_filter="none"))  # type: ignore[arg-type]
     assert out == relabel_source(varied, stub)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("reward", ["standardized", "clipped"])
+def test_correction_of_the_kept_half_adds_nothing_on_average(reward: str) -> None:
+    # Centred over all source transitions, the kept (above-average Δr) half would get a positive bonus per step —
+    # a wandering incentive under a step penalty. Centred over the kept ones, it averages to zero.
+    src = tiny(12, 1.0).with_rewards(np.tile([-0.1, 10.0, -0.1, -0.1], 3).astype(np.float32))
+    out, info = correct_source(src, tiny(2, 5.0), StubClassifier(), CorrectionConfig(reward=reward, xi=0.5))  # type: ignore[arg-type]
+    assert info["relabel_kept"] == 6
+    assert abs(info["relabel_correction_mean"]) < 1e-12
+    kept = np.flatnonzero(top_fraction_mask(-src.actions.astype(np.float64), 0.5))  # four Δr = 0, two Δr = −1
+    assert abs(float(out.rewards.mean()) - float(src.rewards[kept].mean())) < 1e-5
 
 
 def test_correct_source_that_keeps_nothing_is_an_error() -> None:

@@ -187,16 +187,17 @@ def correct_source(
 ) -> tuple[TransitionDataset, dict[str, float]]:
     """Algorithm 2 line 6 for the bounded methods: the kept source transitions with r + corrected Δr.
 
-    Δr (eq. 14) is corrected over *all* source transitions (so its centre is the source data's, not the kept
-    part's), then the learner's filter keeps the transitions that look most plausible in the target
-    (:mod:`shiftrl.corrections`). Returns the data and diagnostics: ``relabel_kept`` (transitions kept),
-    ``relabel_delta_mean`` (mean eq. 14 Δr on the source) and ``relabel_correction_{mean,min,max}`` (of what was
-    added to the kept rewards).
+    First the learner's filter keeps the source transitions that look most plausible in the target, then Δr
+    (eq. 14) is corrected over the *kept* ones (:mod:`shiftrl.corrections`). The order matters: centred over all
+    source transitions, the correction of the kept — above-average — half would be positive on average, a constant
+    bonus per step that turns wandering into the optimum in a task with a step penalty (gridworld: every seed
+    scored −50 that way); centred over the kept ones it adds nothing on average. Returns the data and diagnostics:
+    ``relabel_kept`` (transitions kept), ``relabel_delta_mean`` (mean eq. 14 Δr over all source transitions) and
+    ``relabel_correction_{mean,min,max}`` (of what was added to the kept rewards).
     """
     delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
-    added = correct_delta_reward(correction.reward, delta, source.rewards)
     if correction.source_filter == "none":
-        keep = np.ones(len(source), dtype=bool)
+        kept = np.arange(len(source))
     else:
         score = delta if correction.filter_score == "delta_r" else _scores("q_sas", source, classifier)
         # Only the target-quantile filter looks at the target data's scores.
@@ -205,17 +206,19 @@ def correct_source(
             if correction.source_filter == "target-quantile"
             else None
         )
-        keep = source_filter_mask(
+        mask = source_filter_mask(
             correction.source_filter, score, target_score, xi=correction.xi, quantile=correction.target_quantile
         )
-    kept = np.flatnonzero(keep)
-    out = source.with_rewards(source.rewards + added.astype(np.float32)).subset(kept)
+        kept = np.flatnonzero(mask)
+    kept_source = source.subset(kept)
+    added = correct_delta_reward(correction.reward, delta[kept], kept_source.rewards)
+    out = kept_source.with_rewards(kept_source.rewards + added.astype(np.float32))
     info = {
         "relabel_kept": float(len(kept)),
         "relabel_delta_mean": float(delta.mean()),
-        "relabel_correction_mean": float(added[kept].mean()),
-        "relabel_correction_min": float(added[kept].min()),
-        "relabel_correction_max": float(added[kept].max()),
+        "relabel_correction_mean": float(added.mean()),
+        "relabel_correction_min": float(added.min()),
+        "relabel_correction_max": float(added.max()),
     }
     return out, info
 
