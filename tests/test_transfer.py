@@ -86,7 +86,8 @@ def test_correct_source_filters_and_bounds_the_rewards() -> None:
     assert info["relabel_kept"] == 3 and info["relabel_delta_mean"] == -1.0
     # Rewards with a spread: r = 0, 1, 0, 1, 0, 1 (σ_r = 0.5, range 1); Δr standardised = (1, 0, −1, 1, 0, −1)·0.5/σ_Δ
     varied = src.with_rewards(np.tile([0.0, 1.0], 3).astype(np.float32))
-    out, _ = correct_source(varied, tgt, stub, CorrectionConfig(source_filter="none"))  # type: ignore[arg-type]
+    cfg = CorrectionConfig(source_filter="none", reward="standardized")
+    out, _ = correct_source(varied, tgt, stub, cfg)  # type: ignore[arg-type]
     z = np.array([1.0, 0.0, -1.0, 1.0, 0.0, -1.0]) / np.sqrt(2.0 / 3.0) * 0.5
     np.testing.assert_allclose(out.rewards, np.tile([0.0, 1.0], 3) + z, rtol=1e-6)
     # eq14 inside the bounded method is the printed relabelling on the kept part.
@@ -120,7 +121,9 @@ def test_bounded_methods_use_the_correction_config() -> None:
     assert METHODS["ours-filtered"].correction_config(base) == base
     assert METHODS["ours-filtered-no-filter"].correction_config(base) == replace(base, source_filter="none")
     assert METHODS["ours-filtered-eq14"].correction_config(base) == replace(base, reward="eq14")
-    assert METHODS["ours-filtered-raw-reward"].correction_config(base) == replace(base, reward="none")
+    assert base.reward == "none"  # the filter alone uses the classifiers' evidence
+    assert METHODS["ours-filtered-standardized"].correction_config(base) == replace(base, reward="standardized")
+    assert METHODS["ours-filtered-clipped"].correction_config(base) == replace(base, reward="clipped")
     assert METHODS["ours-filtered-absolute-eta"].correction_config(base) == replace(base, graph_eta="absolute")
     assert METHODS["darc-filtered"].collector == "policy" and METHODS["darc-filtered"].needs_classifier
     data = compose_training_data(

@@ -131,7 +131,8 @@ MethodsOpt = Annotated[
     typer.Option(
         help="Comma-separated methods: source, target, darc, ours; the paper's ablations ours-no-intrinsic, "
         "ours-no-filter, ours-no-reward-mod; the bounded method ours-filtered with its ablations darc-filtered, "
-        "ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-raw-reward, ours-filtered-absolute-eta "
+        "ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped, "
+        "ours-filtered-absolute-eta "
         "(docs/method.md)."
     ),
 ]

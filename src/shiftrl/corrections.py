@@ -235,10 +235,13 @@ class CorrectionConfig:
     absolute η. The same defaults serve the gridworld and the highway experiment.
     """
 
-    reward: RewardCorrection = "standardized"
-    """Correction added to the kept source rewards: ``eq14`` (as printed), ``standardized`` (Δr centred, scaled to
-    the source rewards' std and clipped to their range), ``clipped`` (Δr centred, clipped to ± the reward range)
-    or ``none`` (raw source rewards)."""
+    reward: RewardCorrection = "none"
+    """Correction added to the kept source rewards: ``none`` (raw source rewards: the filter alone uses the
+    classifiers' evidence), ``eq14`` (as printed), ``standardized`` (Δr centred on the kept transitions, scaled to
+    their rewards' std and clipped to their range) or ``clipped`` (Δr centred, clipped to ± the reward range).
+    Why ``none``: on the gridworld a centred correction of the kept — all plausible — transitions is classifier
+    noise, and any positive part of it is a per-step bonus against the −0.1 step penalty: ours-filtered with
+    ``standardized`` scored −50 on both development seeds (docs/results.md)."""
     source_filter: SourceFilter = "top-fraction"
     """Which source transitions the learner sees: ``none`` (all), ``top-fraction`` (the top ``xi`` by
     ``filter_score``; IGDF) or ``target-quantile`` (those scoring ≥ the ``target_quantile`` of the score on the

@@ -77,8 +77,11 @@ METHODS: dict[str, MethodSpec] = {
         True, True, reward_mod=True, collector="graph", correction=(("source_filter", "none"),)
     ),
     "ours-filtered-eq14": MethodSpec(True, True, reward_mod=True, collector="graph", correction=(("reward", "eq14"),)),
-    "ours-filtered-raw-reward": MethodSpec(
-        True, True, reward_mod=True, collector="graph", correction=(("reward", "none"),)
+    "ours-filtered-standardized": MethodSpec(
+        True, True, reward_mod=True, collector="graph", correction=(("reward", "standardized"),)
+    ),
+    "ours-filtered-clipped": MethodSpec(
+        True, True, reward_mod=True, collector="graph", correction=(("reward", "clipped"),)
     ),
     "ours-filtered-absolute-eta": MethodSpec(
         True, True, reward_mod=True, collector="graph", correction=(("graph_eta", "absolute"),)
@@ -96,8 +99,8 @@ class TransferConfig:
 
     method: str = "ours"
     """One of: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod, ours-filtered,
-    ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-raw-reward, ours-filtered-absolute-eta,
-    darc-filtered."""
+    ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
+    ours-filtered-absolute-eta, darc-filtered."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000
