@@ -142,3 +142,20 @@ def test_console_script_runs_in_a_subprocess(tmp_path: Path) -> None:
     assert len(json.loads((out / "results.json").read_text())) == 2
     bad = subprocess.run([str(exe), "gridworld", "--seeds", "-1"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and bad.stderr.count("\n") == 1
+
+
+def test_rerun_checks_a_record_byte_for_byte(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    args = ("gridworld", "--preset", "smoke", "--methods", "ours-filtered", "--seeds", "1", "--out", str(out))
+    code, _, err = invoke(*args, "--backend", "inline", "--quiet")
+    assert code == 0, err
+    (run_file,) = (out / "runs").glob("ours-filtered-s1-*.json")
+    code, stdout, err = invoke("rerun", str(run_file))
+    assert code == 0 and "identical record" in stdout, err
+    payload = json.loads(run_file.read_text())
+    payload["record"]["final_score"] += 1.0  # a tampered (or stale) record is caught
+    run_file.write_text(json.dumps(payload))
+    code, _, err = invoke("rerun", str(run_file))
+    assert code == 1 and "first differing key: 'final_score'" in err
+    code, _, err = invoke("rerun", str(tmp_path / "missing.json"))
+    assert code == 2 and err.strip().endswith("no such run file")

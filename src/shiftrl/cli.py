@@ -241,6 +241,35 @@ def report(out: Annotated[Path, typer.Argument(help="A sweep's output directory.
     _run_guarded(go)
 
 
+@app.command()
+def rerun(
+    run_file: Annotated[Path, typer.Argument(help="A finished run's file, OUT/runs/<run_id>.json.")],
+) -> None:
+    """Run one (method, seed) of a sweep again from its run file and check the record is byte-identical.
+
+    The config and seed come from the file itself (not from today's presets), so the records committed under
+    docs/runs/ stay checkable. Exit status 0: identical; 1: the records differ (the first differing key is named).
+    """
+
+    def go() -> None:
+        if not run_file.is_file():
+            raise UserError(f"{run_file}: no such run file")
+        import json
+
+        from shiftrl.experiments.sweeps import rerun as rerun_one
+
+        stored, fresh = rerun_one(run_file)
+        same = json.dumps(stored, sort_keys=True) == json.dumps(fresh, sort_keys=True)
+        if same:
+            typer.echo(f"{run_file.name}: identical record (final_score={fresh.get('final_score')})")
+            return
+        diff = next((k for k in sorted(set(stored) | set(fresh)) if stored.get(k) != fresh.get(k)), "?")
+        typer.echo(f"{run_file.name}: records differ (first differing key: {diff!r})", err=True)
+        raise typer.Exit(1)
+
+    _run_guarded(go)
+
+
 @app.command("config")
 def show_config(
     experiment: Annotated[str, typer.Argument(help="gridworld or highway.")] = "gridworld",

@@ -11,7 +11,7 @@ from typing import Any
 from shiftrl.config import resolve, to_dict
 from shiftrl.experiments.runner import RunSpec, run_sweep
 
-__all__ = ["Experiment", "presets_of", "rebuild_report", "register_experiment", "run_experiment"]
+__all__ = ["Experiment", "presets_of", "rebuild_report", "register_experiment", "rerun", "run_experiment"]
 
 
 @dataclass(frozen=True)
@@ -115,3 +115,32 @@ def rebuild_report(out: Path) -> dict[str, Path]:
     if not isinstance(name, str):
         raise ValueError(f"{path}: no 'experiment' recorded in the sweep config")
     return _experiment(name).report(out)
+
+
+def rerun(run_file: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``shiftrl rerun RUN_FILE``: run one finished run again from its own file; return (stored, fresh) records.
+
+    The run file (``OUT/runs/<run_id>.json``) holds the run's full resolved config and seed; the experiment is
+    the one named in ``OUT/config.json``. The config is rebuilt from the file, not from today's presets, so a
+    committed record stays reproducible after defaults change.
+    """
+    from shiftrl.config import from_dict
+    from shiftrl.experiments.runner import execute_run
+    from shiftrl.report import read_run_file
+
+    run_file = Path(run_file)
+    payload, reason = read_run_file(run_file)
+    if payload is None:
+        raise ValueError(f"{run_file}: {reason}")
+    sweep_path = run_file.parent.parent / "config.json"
+    try:
+        name = json.loads(sweep_path.read_text(encoding="utf-8"))["sweep"]["experiment"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{sweep_path}: no sweep config naming the experiment ({exc})") from None
+    exp = _experiment(str(name))
+    cls = type(next(iter(exp.presets.values())))
+    config = from_dict(cls, payload["config"])
+    result = execute_run(exp.run_fn, config, int(payload["seed"]), str(payload["run_id"]))
+    if not result["ok"]:
+        raise RuntimeError(f"{run_file}: the rerun failed: {result['error']}")
+    return dict(payload["record"]), dict(result["record"])
