@@ -529,6 +529,30 @@ class FastIDMVehicle(IDMVehicle):  # type: ignore[misc]
         d_star = d0 + ego_vehicle.speed * tau + ego_vehicle.speed * dv / (2 * np.sqrt(ab))
         return d_star  # type: ignore[no-any-return]
 
+    def step(self, dt: float) -> None:
+        """``IDMVehicle.step`` + ``Vehicle.step`` with the position update on floats, written into the same array.
+
+        ``position += speed * [cos, sin] * dt`` is elementwise in numpy, one product, product and sum per
+        component, so the float version is bit-identical; the transcendental calls stay numpy's.
+        """
+        self.timer += dt
+        self.clip_actions()
+        delta_f = self.action["steering"]
+        beta = np.arctan(1 / 2 * np.tan(delta_f))
+        angle = self.heading + beta
+        speed = self.speed
+        position = self.position
+        position[0] = position[0] + speed * np.cos(angle) * dt
+        position[1] = position[1] + speed * np.sin(angle) * dt
+        impact: np.ndarray | None = self.impact  # type: ignore[has-type]  # untyped in highway-env
+        if impact is not None:  # as Vehicle.step
+            self.position += impact
+            self.crashed = True
+            self.impact = None
+        self.heading += self.speed * np.sin(beta) / (self.LENGTH / 2) * dt
+        self.speed += self.action["acceleration"] * dt
+        self.on_state_update()
+
     def steering_control(self, target_lane_index: LaneIndex) -> float:
         target_lane = self.road.network.get_lane(target_lane_index)
         lane_coords = target_lane.local_coordinates(self.position)
