@@ -1,19 +1,27 @@
-"""Bench: highway env steps/s with random actions, one process vs ``n`` workers.
+"""Bench: highway env steps/s with random actions, stock vs fast simulation, one process vs ``n`` workers.
 
-    .venv/bin/python bench/highway.py [--steps 3000] [--n-envs 2] [--env-id shiftrl/Highway-cityway-v0]
+    .venv/bin/python bench/highway.py [--steps 3000] [--n-envs 2] [--rounds 3] [--env-id shiftrl/Highway-cityway-v0]
+
+In one process the bench compares, in interleaved rounds (so that load from other processes hits all alike),
+highway-env's stock traffic simulation (``fast_simulation: False``: the code path of every earlier session) with
+shiftrl's exact fast one (:class:`shiftrl.envs.highway.FastRoad` & co., the default; bit-identical output), both with
+the FastKinematicObservation, and the fully stock env (stock simulation, pandas Kinematics observation) for
+reference. Ratios are taken within each round (CPU time per step) and the median is reported.
 
 The parallel figure is :class:`shiftrl.envs.pool.EnvPool` (what ``HighwayConfig.n_envs > 1`` uses): each worker
 collects its share of the steps independently through :func:`shiftrl.data.collect`. For comparison the bench also
-measures Gymnasium's ``AsyncVectorEnv`` (lock-step: every vector step waits for the slowest sub-env) and the stock
-pandas Kinematics observation vs shiftrl's FastKinematicObservation (same output) in one process. Wall-clock figures
-are noisy on a shared machine, so the bench also reads the workers' CPU times. The last line (wall clock) is
-``steps_per_s_1proc=<float> steps_per_s_parallel=<float> speedup=<float>`` (both with the default fast observation).
+measures Gymnasium's ``AsyncVectorEnv`` (lock-step: every vector step waits for the slowest sub-env). Wall-clock
+figures are noisy on a shared machine, so the bench also reads the workers' CPU times. The last line is
+``steps_per_s_1proc=<float> steps_per_s_parallel=<float> speedup=<float> steps_per_s_1proc_stock_sim=<float>
+steps_per_s_1proc_fast_sim=<float> sim_speedup=<float>``: the first three with the default config (fast
+simulation and observation, wall clock), ``sim_speedup`` the median per-round CPU-time ratio stock / fast simulation.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import time
 from typing import Any
 
@@ -109,15 +117,38 @@ def main() -> None:
     parser.add_argument("--n-envs", type=int, default=2, help="worker processes")
     parser.add_argument("--env-id", default="shiftrl/Highway-cityway-v0")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved stock/fast rounds in one process")
     args = parser.parse_args()
     print(f"cpus={os.cpu_count()} env={args.env_id} steps={args.steps} n_envs={args.n_envs}")
 
-    pandas_obs, pandas_ms = steps_per_s_single(args.env_id, args.steps, args.seed, {"fast_observation": False})
-    one, one_ms = steps_per_s_single(args.env_id, args.steps, args.seed, {"fast_observation": True})
-    print(f"1 process, stock pandas Kinematics observation: {pandas_obs:8.1f} steps/s  ({pandas_ms:.2f} ms CPU/step)")
+    configs = {
+        "stock": {"fast_simulation": False, "fast_observation": False},  # highway-env all the way (pandas)
+        "stock_sim": {"fast_simulation": False, "fast_observation": True},  # earlier sessions' default
+        "fast_sim": {"fast_simulation": True, "fast_observation": True},  # the default now
+    }
+    rates: dict[str, list[float]] = {name: [] for name in configs}
+    cpu: dict[str, list[float]] = {name: [] for name in configs}
+    for _ in range(args.rounds):
+        for name, config in configs.items():
+            rate, ms = steps_per_s_single(args.env_id, args.steps, args.seed, config)
+            rates[name].append(rate)
+            cpu[name].append(ms)
+    sim_ratio = statistics.median(s / f for s, f in zip(cpu["stock_sim"], cpu["fast_sim"], strict=True))
+    total_ratio = statistics.median(s / f for s, f in zip(cpu["stock"], cpu["fast_sim"], strict=True))
+    stock_sim, one = max(rates["stock_sim"]), max(rates["fast_sim"])
+    labels = {
+        "stock": "stock simulation + pandas observation",
+        "stock_sim": "stock simulation + FastKinematicObs",
+        "fast_sim": "fast simulation + FastKinematicObs",
+    }
+    for name, label in labels.items():
+        print(
+            f"1 process, {label:38s} {max(rates[name]):8.1f} steps/s  "
+            f"(best of {args.rounds}; CPU ms/step {' '.join(f'{m:.2f}' for m in cpu[name])})"
+        )
     print(
-        f"1 process, FastKinematicObservation:            {one:8.1f} steps/s  ({one_ms:.2f} ms CPU/step, "
-        f"{pandas_ms / one_ms:.2f}x less CPU)"
+        f"fast vs stock simulation: {sim_ratio:.2f}x less CPU per step (median of {args.rounds} rounds); "
+        f"vs the fully stock env {total_ratio:.2f}x"
     )
     vec, worker_ms, parent_ms = steps_per_s_vector(
         args.env_id, args.n_envs, args.steps, args.seed, {"fast_observation": True}
@@ -131,8 +162,11 @@ def main() -> None:
         f"{args.n_envs} EnvPool workers (independent):       {par:8.1f} steps/s  ({par / one:.2f}x; busiest "
         f"worker {pool_ms:.2f} ms CPU per step; load average now {os.getloadavg()[0]:.2f})"
     )
-    print(f"{args.n_envs} EnvPool workers vs 1 process with the stock observation: {par / pandas_obs:.2f}x")
-    print(f"steps_per_s_1proc={one:.1f} steps_per_s_parallel={par:.1f} speedup={par / one:.3f}")
+    print(f"{args.n_envs} EnvPool workers vs 1 process of the stock simulation: {par / stock_sim:.2f}x")
+    print(
+        f"steps_per_s_1proc={one:.1f} steps_per_s_parallel={par:.1f} speedup={par / one:.3f} "
+        f"steps_per_s_1proc_stock_sim={stock_sim:.1f} steps_per_s_1proc_fast_sim={one:.1f} sim_speedup={sim_ratio:.3f}"
+    )
 
 
 if __name__ == "__main__":
