@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["SLEEP_ENV", "FixtureConfig", "failing_run", "nan_run", "noisy_run"]
+__all__ = ["SLEEP_ENV", "FixtureConfig", "artifact_run", "bad_artifact_run", "failing_run", "nan_run", "noisy_run"]
 
 SLEEP_ENV = "SHIFTRL_FIXTURE_SLEEP"
 """Seconds to sleep per iteration (read from the environment, so it is not part of the config or run id):
@@ -76,3 +76,20 @@ def nan_run(config: FixtureConfig, seed: int) -> dict[str, Any]:
     record = noisy_run(config, seed)
     record["final_score"] = float("nan")
     return record
+
+
+def artifact_run(
+    config: FixtureConfig, seed: int, progress: Any = None, artifacts: dict[str, bytes] | None = None
+) -> dict[str, Any]:
+    """:func:`noisy_run` that also hands back a file (``weights.bin``: bytes that depend on the seed)."""
+    record = noisy_run(config, seed, progress)
+    if artifacts is not None:
+        artifacts["weights.bin"] = np.random.default_rng(seed).bytes(64)
+    return record
+
+
+def bad_artifact_run(config: FixtureConfig, seed: int, artifacts: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Hands back an artifact under a name that would escape the runs directory."""
+    if artifacts is not None:
+        artifacts["../escape"] = b"x"
+    return noisy_run(config, seed)

@@ -6,6 +6,7 @@ iterations``). :func:`run_sweep` executes a list of :class:`RunSpec` and keeps e
 
     OUT/config.json          the resolved sweep: {"sweep": <sweep config>, "runs": [{run_id, seed, config}]}
     OUT/runs/<run_id>.json   one finished run (written atomically when it finishes): record + its config/seed
+    OUT/runs/<run_id>.<name> files the run handed back (``artifacts``, e.g. ``policy.pt``), written just before
     OUT/errors/<run_id>.txt  traceback of a failed run (removed once the run succeeds)
     OUT/results.json         every finished record, in spec order (byte-identical for identical specs)
     OUT/timings.json         wall seconds per run — kept out of the records so those stay byte-identical
@@ -19,6 +20,11 @@ machine's cores; ``inline`` — sequentially in this process (debugging). Every 
 to one thread, turns on deterministic torch algorithms and re-seeds the global RNGs (a safety net for
 third-party code: results must not depend on which runs a worker executed before), so all backends give
 byte-identical records.
+
+Files beside the record: a ``run_fn`` may take an optional keyword argument ``artifacts``; it then receives a
+dict to fill with ``{name: bytes}`` (e.g. ``{"policy.pt": ...}``, the trained policy). Each is written atomically
+to ``OUT/runs/<run_id>.<name>`` *before* the run file, so a run file never points at a missing policy, and a run
+killed in between is simply recomputed. The files are kept out of the record, which stays byte-identical.
 
 Per-iteration progress: a ``run_fn`` may take an optional keyword argument ``progress``; it then receives
 a callback ``progress(done, total)`` to call after each iteration, or ``None`` when nobody is watching
@@ -54,7 +60,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import IO, Any
 
-from shiftrl._io import atomic_write_text
+from shiftrl._io import atomic_write_bytes, atomic_write_text
 from shiftrl.config import config_id, to_dict
 
 __all__ = [
@@ -73,7 +79,9 @@ ProgressCallback = Callable[[int, int], None]
 """``progress(done, total)``: called by a run function after each of its ``total`` iterations."""
 
 RunFn = Callable[..., dict[str, Any]]
-"""``run_fn(config, seed[, progress=callback]) -> record``; must be a module-level (picklable) function."""
+"""``run_fn(config, seed[, progress=callback][, artifacts=dict]) -> record``; a module-level (picklable) function."""
+
+_ARTIFACT_NAME = re.compile(r"^[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*$")
 
 _BACKENDS = ("local", "ray", "inline")
 _ID_SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
@@ -164,15 +172,30 @@ def _init_worker(progress_queue: Any) -> None:
     torch.use_deterministic_algorithms(True, warn_only=True)
 
 
-def _accepts_progress(run_fn: RunFn) -> bool:
+def _accepts(run_fn: RunFn, name: str) -> bool:
     try:
         params = inspect.signature(run_fn).parameters.values()
     except (TypeError, ValueError):
         return False
     return any(
-        (p.name == "progress" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)) or p.kind is p.VAR_KEYWORD
+        (p.name == name and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)) or p.kind is p.VAR_KEYWORD
         for p in params
     )
+
+
+def _accepts_progress(run_fn: RunFn) -> bool:
+    return _accepts(run_fn, "progress")
+
+
+def _check_artifacts(files: Mapping[str, Any]) -> dict[str, bytes]:
+    out: dict[str, bytes] = {}
+    for name, data in files.items():
+        if not isinstance(name, str) or not _ARTIFACT_NAME.match(name) or name == "json":
+            raise ValueError(f"artifact name {name!r}: expected a file suffix such as 'policy.pt' (not 'json')")
+        if not isinstance(data, bytes):
+            raise TypeError(f"artifact {name!r}: expected bytes, got {type(data).__name__}")
+        out[name] = data
+    return out
 
 
 @contextlib.contextmanager
@@ -212,17 +235,21 @@ def execute_run(
 ) -> dict[str, Any]:
     """Run one spec under deterministic settings; never raises for a failing run.
 
-    Returns ``{"ok": True, "record": <normalised record>, "seconds": s}`` or
+    Returns ``{"ok": True, "record": <normalised record>, "files": {name: bytes}, "seconds": s}`` or
     ``{"ok": False, "error": "<Type: message>", "traceback": "...", "seconds": s}``.
     """
     start = time.perf_counter()
+    files: dict[str, bytes] = {}
     try:
+        kwargs: dict[str, Any] = {}
+        if _accepts_progress(run_fn):
+            kwargs["progress"] = progress
+        if _accepts(run_fn, "artifacts"):
+            kwargs["artifacts"] = files
         with _deterministic(seed):
-            if _accepts_progress(run_fn):
-                record = run_fn(config, seed, progress=progress)
-            else:
-                record = run_fn(config, seed)
+            record = run_fn(config, seed, **kwargs)
         normalised = _normalise_record(record, run_id)
+        files = _check_artifacts(files)
     except Exception as exc:
         return {
             "ok": False,
@@ -230,7 +257,7 @@ def execute_run(
             "traceback": traceback.format_exc(),
             "seconds": time.perf_counter() - start,
         }
-    return {"ok": True, "record": normalised, "seconds": time.perf_counter() - start}
+    return {"ok": True, "record": normalised, "files": files, "seconds": time.perf_counter() - start}
 
 
 def _normalise_record(record: Any, run_id: str) -> dict[str, Any]:
@@ -510,6 +537,9 @@ def run_sweep(
         def finish(spec: RunSpec, result: dict[str, Any], display: _Display) -> None:
             rid = spec.run_id
             if result["ok"]:
+                # Artifacts first: a run file on disk always has its files beside it.
+                for name, data in result.get("files", {}).items():
+                    atomic_write_bytes(runs_dir / f"{rid}.{name}", data)
                 payload = _run_file_payload(spec, result["record"], result["seconds"])
                 atomic_write_text(runs_dir / f"{rid}.json", _dumps(payload))
                 (errors_dir / f"{rid}.txt").unlink(missing_ok=True)
