@@ -140,6 +140,7 @@ def test_console_script_runs_in_a_subprocess(tmp_path: Path) -> None:
     )
     assert res.returncode == 0, res.stderr
     assert len(json.loads((out / "results.json").read_text())) == 2
+    assert len(list((out / "runs").glob("target-s*.policy.pt"))) == 2  # handed back by the pool's workers
     bad = subprocess.run([str(exe), "gridworld", "--seeds", "-1"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and bad.stderr.count("\n") == 1
 

@@ -57,6 +57,7 @@ __all__ = [
     "report",
     "run_gridworld",
     "sweep",
+    "target_env_kwargs",
 ]
 
 PAPER_TABLE1: dict[str, dict[str, float]] = {
@@ -165,8 +166,22 @@ def final_path(policy: Any, layout: Layout, max_steps: int) -> list[list[int]]:
     return cells
 
 
-def run_gridworld(config: GridworldConfig, seed: int, progress: ProgressCallback | None = None) -> dict[str, Any]:
-    """One (method, seed) run: build the seed's data, run Algorithm 2, add the gridworld's reference scores."""
+def target_env_kwargs(config: GridworldConfig) -> dict[str, Any]:
+    """``gym.make("shiftrl/GridWorld-v0", **kwargs)`` of a config's target domain (what its policies act in)."""
+    layout = config.target_layout if config.source_layout else f"{config.layouts}:target"
+    return {"layout": layout, "max_steps": config.max_steps}
+
+
+def run_gridworld(
+    config: GridworldConfig,
+    seed: int,
+    progress: ProgressCallback | None = None,
+    artifacts: dict[str, bytes] | None = None,
+) -> dict[str, Any]:
+    """One (method, seed) run: build the seed's data, run Algorithm 2, add the gridworld's reference scores.
+
+    With ``artifacts`` (the runner's dict), the final policy goes in ``artifacts["policy.pt"]``.
+    """
     source_layout, target_layout = layouts_of(config)
     source = make_source_data(config, seed)
     target = make_target_data(config, seed)
@@ -183,6 +198,20 @@ def run_gridworld(config: GridworldConfig, seed: int, progress: ProgressCallback
     record["common_path_score"] = common_path_return(source_layout, target_layout, max_steps=config.max_steps)
     record["source_optimal_score"] = optimal_return(source_layout, max_steps=config.max_steps)
     record["final_path"] = final_path(result.learner.as_policy(True), target_layout, config.max_steps)
+    if artifacts is not None:
+        from shiftrl.policies import policy_bytes
+
+        artifacts["policy.pt"] = policy_bytes(
+            result.learner,
+            env_id="shiftrl/GridWorld-v0",
+            env_kwargs=target_env_kwargs(config),
+            metadata={
+                "experiment": "gridworld",
+                "method": config.method,
+                "seed": seed,
+                "collision_key": config.transfer.collision_key,
+            },
+        )
     return record
 
 

@@ -413,8 +413,16 @@ def _episode_stats(data: TransitionDataset) -> dict[str, float]:
     }
 
 
-def run_highway(config: HighwayConfig, seed: int, progress: ProgressCallback | None = None) -> dict[str, Any]:
-    """One (method, seed) run: the seed's (cached) source data and random target data, then Algorithm 2."""
+def run_highway(
+    config: HighwayConfig,
+    seed: int,
+    progress: ProgressCallback | None = None,
+    artifacts: dict[str, bytes] | None = None,
+) -> dict[str, Any]:
+    """One (method, seed) run: the seed's (cached) source data and random target data, then Algorithm 2.
+
+    With ``artifacts`` (the runner's dict), the final policy goes in ``artifacts["policy.pt"]``.
+    """
     src_cfg = source_data_config(config, seed)
     source = source_data(src_cfg)
     total = config.transfer.iterations + 1
@@ -443,6 +451,20 @@ def run_highway(config: HighwayConfig, seed: int, progress: ProgressCallback | N
     record["n_initial_target"] = config.n_initial_target
     record["initial_target"] = _episode_stats(target.subset(slice(0, config.n_initial_target)))
     record["references"] = source_references(src_cfg)
+    if artifacts is not None:
+        from shiftrl.policies import policy_bytes
+
+        artifacts["policy.pt"] = policy_bytes(
+            result.learner,
+            env_id=TARGET_ENV_ID,
+            env_kwargs={"config": config.domains.env_config("cityway")},
+            metadata={
+                "experiment": "highway",
+                "method": config.method,
+                "seed": seed,
+                "collision_key": config.transfer.collision_key,
+            },
+        )
     return record
 
 
