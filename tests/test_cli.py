@@ -23,7 +23,7 @@ def invoke(*args: str) -> tuple[int, str, str]:
 def test_help_lists_verbs() -> None:
     code, out, _ = invoke("--help")
     assert code == 0
-    for verb in ("gridworld", "highway", "report", "config"):
+    for verb in ("gridworld", "highway", "transfer", "evaluate", "render", "report", "config"):
         assert verb in out
 
 
@@ -126,6 +126,15 @@ def test_gridworld_smoke_sweep_resume_and_report(tmp_path: Path) -> None:
 
     code, stdout, _ = invoke("report", str(out))
     assert code == 0 and "table" in stdout
+
+    # Each run's saved policy, evaluated on its own, scores what its record says.
+    for rec in records[1:]:
+        (policy,) = (out / "runs").glob(f"{rec['run_id']}.policy.pt")
+        code, stdout, err = invoke("evaluate", str(policy), "--json")
+        assert code == 0, err
+        result = json.loads(stdout)
+        assert result["env_kwargs"] == {"layout": "paper:target", "max_steps": 500}
+        assert result["return"]["mean"] == pytest.approx(rec["final_score"], abs=1e-9)
 
 
 def test_console_script_runs_in_a_subprocess(tmp_path: Path) -> None:

@@ -1,10 +1,11 @@
-"""The ``shiftrl`` command line: ``gridworld``, ``highway``, ``report`` and ``config`` verbs.
+"""The ``shiftrl`` command line: ``gridworld``, ``highway``, ``transfer``, ``evaluate``, ``render``, ``report``, ``config``.
 
 Errors a user can fix (bad values, bad files, bad layouts) print one line and exit with status 2 — no traceback.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -87,9 +88,11 @@ def _sweep_options(
     overrides: list[str] | None,
     config_file: Path | None,
     quiet: bool,
+    tensorboard: Path | None = None,
 ) -> dict[str, Any]:
     """The options every experiment sweep takes, parsed and checked."""
     return {
+        "tensorboard": tensorboard,
         "preset": preset,
         "methods": _methods(methods),
         "seeds": _seeds(seeds),
@@ -149,6 +152,24 @@ SetOpt = Annotated[
 ]
 ConfigOpt = Annotated[Path | None, typer.Option("--config", help="TOML file of config overrides (before --set).")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Plain log lines instead of a live display.")]
+TensorboardOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--tensorboard",
+        help="Also write every run's per-iteration metrics as TensorBoard scalars to DIR/<method>/seed<seed>.",
+    ),
+]
+EnvKwargsOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--env-kwargs",
+        help='gym.make keyword arguments: JSON or TOML text, or a .json/.toml file, e.g. \'{"layout": "paper:target"}\'.',
+    ),
+]
+ImportOpt = Annotated[
+    list[str] | None,
+    typer.Option("--import", help="Module to import first, e.g. one that registers the environment id (repeatable)."),
+]
 
 
 @app.command()
@@ -166,6 +187,7 @@ def gridworld(
     set_: SetOpt = None,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
+    tensorboard: TensorboardOpt = None,
 ) -> None:
     """Table 1 of the paper: gridworld source → target transfer, every method on the same data and budgets.
 
@@ -180,7 +202,9 @@ def gridworld(
         texts = None
         if source_layout is not None and target_layout is not None:
             texts = (_read_text(source_layout, "--source-layout"), _read_text(target_layout, "--target-layout"))
-        options = _sweep_options(preset, methods, seeds, out, backend, address, workers, set_, config, quiet)
+        options = _sweep_options(
+            preset, methods, seeds, out, backend, address, workers, set_, config, quiet, tensorboard
+        )
         gw.sweep(layouts=layouts, layout_texts=texts, **options)
 
     _run_guarded(go)
@@ -206,6 +230,7 @@ def highway(
             "(OUT/budget.png)."
         ),
     ] = None,
+    tensorboard: TensorboardOpt = None,
 ) -> None:
     """Figure 4 of the paper: highway-env expressway (fast traffic) → city way (slow traffic).
 
@@ -215,13 +240,239 @@ def highway(
     from shiftrl.experiments import highway as hw
 
     def go() -> None:
-        options = _sweep_options(preset, methods, seeds, out, backend, address, workers, set_, config, quiet)
+        options = _sweep_options(
+            preset, methods, seeds, out, backend, address, workers, set_, config, quiet, tensorboard
+        )
         if budgets is None:
             hw.sweep(**options)
             return
         from shiftrl.experiments import highway_budget
 
+        if options.pop("tensorboard") is not None:
+            # One TensorBoard run per (method, seed) would mix the budgets; not wired up for this sweep yet.
+            raise UserError("--tensorboard: not supported together with --budgets")
         highway_budget.sweep(budgets=_budgets(budgets), **options)
+
+    _run_guarded(go)
+
+
+@app.command()
+def transfer(
+    source: Annotated[
+        str, typer.Option(help="Source data: a .npz of TransitionDataset.save, or a locally stored Minari dataset id.")
+    ],
+    target_env: Annotated[str, typer.Option(help="Gymnasium id of the target environment.")],
+    initial_target: Annotated[
+        str | None, typer.Option(help="Initial target data (file or Minari id); or use --initial-steps.")
+    ] = None,
+    initial_steps: Annotated[
+        int | None, typer.Option(help="Initial target data: this many transitions of a uniformly random policy.")
+    ] = None,
+    methods: MethodsOpt = "source,target,darc,ours",
+    seeds: SeedsOpt = "0",
+    preset: Annotated[
+        str, typer.Option(help="Budget preset: default (TransferConfig's defaults), quick, smoke.")
+    ] = "default",
+    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/transfer"),
+    env_kwargs: EnvKwargsOpt = None,
+    import_: ImportOpt = None,
+    backend: BackendOpt = "local",
+    address: AddressOpt = None,
+    workers: WorkersOpt = None,
+    set_: SetOpt = None,
+    config: ConfigOpt = None,
+    quiet: QuietOpt = False,
+    tensorboard: TensorboardOpt = None,
+) -> None:
+    """Algorithm 2 on your own data: SOURCE transitions plus a target environment you name.
+
+    Same output as the experiment sweeps — OUT/config.json, OUT/runs/, OUT/results.json, OUT/table.md,
+    OUT/curves.png(+.csv) — and every run saves its final policy as OUT/runs/<run_id>.policy.pt, for
+    `shiftrl evaluate` and `shiftrl render`. φ of the transition graph is chosen from the observations (identity
+    keys when they are integer-valued, K-bins otherwise); override it with --set transfer.graph.embedding=kbins.
+    See the fields with `shiftrl config transfer`.
+    """
+    from shiftrl.experiments import custom
+
+    def go() -> None:
+        if (initial_target is None) == (initial_steps is None):
+            raise UserError("give exactly one of --initial-target DATA and --initial-steps N")
+        if initial_steps is not None and initial_steps <= 0:
+            raise UserError(f"--initial-steps: expected a positive integer, got {initial_steps}")
+        options = _sweep_options(
+            preset, methods, seeds, out, backend, address, workers, set_, config, quiet, tensorboard
+        )
+        custom.sweep(
+            env_id=target_env,
+            source=source,
+            initial_target=initial_target or "",
+            initial_steps=initial_steps or 0,
+            env_kwargs=_env_kwargs(env_kwargs),
+            imports=import_ or [],
+            **options,
+        )
+
+    _run_guarded(go)
+
+
+def _env_kwargs(text: str | None) -> dict[str, Any]:
+    """``--env-kwargs``: a JSON/TOML file, or JSON text, or TOML text — always a table of keyword arguments."""
+    import tomllib
+
+    if text is None:
+        return {}
+    path = Path(text)
+    if path.suffix.lower() in (".json", ".toml"):
+        body = _read_text(path, "--env-kwargs")
+        try:
+            value = json.loads(body) if path.suffix.lower() == ".json" else tomllib.loads(body)
+        except ValueError as exc:
+            raise UserError(f"--env-kwargs: {path}: not valid {path.suffix[1:].upper()} ({exc})") from None
+    else:
+        try:
+            value = json.loads(text)
+        except ValueError:
+            try:
+                value = tomllib.loads(text)
+            except ValueError:
+                raise UserError(f"--env-kwargs: expected a JSON object or TOML table, got {text!r}") from None
+    if not isinstance(value, dict):
+        raise UserError(f"--env-kwargs: expected a JSON object or TOML table, got {type(value).__name__}")
+    return value
+
+
+def _policy_env(
+    policy_path: Path, env: str | None, env_kwargs: str | None, imports: list[str] | None, render_mode: str | None
+) -> tuple[Any, Any, str, dict[str, Any]]:
+    """Load the policy, make its environment (``--env`` or the one recorded with the policy) and check the spaces."""
+    from shiftrl.experiments.custom import import_modules, make_env
+    from shiftrl.policies import load_policy
+
+    policy = load_policy(policy_path)
+    import_modules(imports or [])
+    env_id = env if env is not None else policy.env_id
+    if env_id is None:
+        raise UserError(f"--env: {policy_path} records no environment; name one with --env ENV_ID")
+    if env_kwargs is not None:
+        kwargs = _env_kwargs(env_kwargs)
+    else:  # the recorded kwargs belong to the recorded id only
+        kwargs = dict(policy.env_kwargs) if env_id == policy.env_id else {}
+    instance = make_env(env_id, kwargs, render_mode)
+    try:
+        policy.check_env(instance, f"{policy_path} in {env_id}")
+    except ValueError:
+        instance.close()
+        raise
+    return policy, instance, env_id, kwargs
+
+
+def _count(value: int, flag: str) -> int:
+    if value <= 0:
+        raise UserError(f"{flag}: expected a positive integer, got {value}")
+    return value
+
+
+PolicyArg = Annotated[Path, typer.Argument(help="A saved policy (OUT/runs/<run_id>.policy.pt).")]
+EnvOpt = Annotated[
+    str | None, typer.Option("--env", help="Gymnasium id to act in (default: the one recorded with the policy).")
+]
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    policy: PolicyArg,
+    env: EnvOpt = None,
+    env_kwargs: EnvKwargsOpt = None,
+    import_: ImportOpt = None,
+    episodes: Annotated[int, typer.Option(help="Episodes to run (positive).")] = 10,
+    seed: Annotated[int, typer.Option(help="Seed of the episodes' reset seeds (non-negative).")] = 0,
+    collision_key: Annotated[
+        str | None, typer.Option(help="Info key counted as a crash (default: the one recorded, else 'collision').")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of the table.")] = False,
+) -> None:
+    """Run a saved policy (deterministic actions) for whole episodes: return, episode length and crash rate, each
+    as mean and 95% bootstrap CI. Writes nothing."""
+
+    def go() -> None:
+        from shiftrl.render import evaluate_policy
+
+        n = _count(episodes, "--episodes")
+        if seed < 0:
+            raise UserError(f"--seed: expected a non-negative integer, got {seed}")
+        loaded, instance, env_id, kwargs = _policy_env(policy, env, env_kwargs, import_, None)
+        key = collision_key or str(loaded.metadata.get("collision_key", "collision"))
+        try:
+            summary = evaluate_policy(instance, loaded, n, seed, collision_key=key)
+        finally:
+            instance.close()
+        if as_json:
+            payload = {"policy": str(policy), "env_id": env_id, "env_kwargs": kwargs, **summary.as_dict()}
+            typer.echo(json.dumps(payload, allow_nan=False))
+            return
+        typer.echo(f"policy          {policy} ({loaded.algorithm}{_describe_run(loaded.metadata)})")
+        typer.echo(f"env             {env_id} {json.dumps(kwargs)}")
+        typer.echo(f"episodes        {n} (seed {seed})")
+        typer.echo(f"return          {_ci_text(summary.episode_return)}")
+        typer.echo(f"episode length  {_ci_text(summary.episode_length)}")
+        crash = f"info[{key!r}]" if key else "no collision key"
+        typer.echo(f"crash rate      {_ci_text(summary.crash_rate)}  ({crash})")
+
+    _run_guarded(go)
+
+
+def _describe_run(metadata: dict[str, Any]) -> str:
+    parts = [str(metadata[k]) for k in ("experiment", "method") if k in metadata]
+    if "seed" in metadata:
+        parts.append(f"seed {metadata['seed']}")
+    return f"; {' '.join(parts)}" if parts else ""
+
+
+def _ci_text(ci: tuple[float, float, float]) -> str:
+    mean, low, high = ci
+    if low != low:  # NaN: one episode has no interval
+        return f"{mean:.6g} (one episode: no CI)"
+    return f"{mean:.6g}  95% CI [{low:.6g}, {high:.6g}]"
+
+
+@app.command("render")
+def render_cmd(
+    policy: PolicyArg,
+    out: Annotated[Path, typer.Option(help="Video file to write: .gif or .mp4.")],
+    env: EnvOpt = None,
+    env_kwargs: EnvKwargsOpt = None,
+    import_: ImportOpt = None,
+    episodes: Annotated[int, typer.Option(help="Episodes to record, one after the other (positive).")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed of the episodes' reset seeds (non-negative).")] = 0,
+    fps: Annotated[float | None, typer.Option(help="Frames per second (default: the environment's).")] = None,
+    max_frames: Annotated[int, typer.Option(help="Stop recording after this many frames.")] = 2000,
+) -> None:
+    """A video of a saved policy acting (deterministically) in an environment made with render_mode="rgb_array".
+
+    For the gridworld each frame shows the path walked so far on the layout. GIFs need only Pillow; MP4s use the
+    ffmpeg that the imageio-ffmpeg wheel ships (both in the `video` extra). The file is written atomically.
+    """
+
+    def go() -> None:
+        import os
+
+        from shiftrl.render import VIDEO_SUFFIXES, render_policy
+
+        if out.suffix.lower() not in VIDEO_SUFFIXES:
+            raise UserError(f"--out: {out}: expected a .gif or .mp4 file name")
+        n = _count(episodes, "--episodes")
+        frames = _count(max_frames, "--max-frames")
+        if seed < 0:
+            raise UserError(f"--seed: expected a non-negative integer, got {seed}")
+        if fps is not None and not fps > 0:
+            raise UserError(f"--fps: expected a positive number, got {fps}")
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame-based envs (highway-env) render off-screen
+        loaded, instance, _, _ = _policy_env(policy, env, env_kwargs, import_, "rgb_array")
+        try:
+            path, returns = render_policy(instance, loaded, out, seed=seed, episodes=n, fps=fps, max_frames=frames)
+        finally:
+            instance.close()
+        typer.echo(f"{path}: {n} episode(s), return {', '.join(f'{r:.6g}' for r in returns)}")
 
     _run_guarded(go)
 
@@ -272,7 +523,7 @@ def rerun(
 
 @app.command("config")
 def show_config(
-    experiment: Annotated[str, typer.Argument(help="gridworld or highway.")] = "gridworld",
+    experiment: Annotated[str, typer.Argument(help="gridworld, highway or transfer.")] = "gridworld",
     preset: PresetOpt = "paper",
 ) -> None:
     """Print every config field of an experiment preset: name, type, value and what it means."""

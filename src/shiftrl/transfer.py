@@ -132,7 +132,8 @@ class TransferConfig:
     eval_episodes: int = 10
     """Evaluation episodes of the deterministic policy after every iteration."""
     collision_key: str = "collision"
-    """Info key counted as a collision (``collision`` in the gridworld, ``crashed`` in highway-env)."""
+    """Info key counted as a collision (``collision`` in the gridworld, ``crashed`` in highway-env; empty: the
+    environment reports none, and every collision count is 0)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -341,7 +342,8 @@ def run_transfer(
             elif spec.collector == "policy":
                 policy = learner.as_policy(config.collect_deterministic, rng)
             if policy is not None:
-                new = collect(env, policy, config.steps_per_iteration, rng, info_keys=(config.collision_key,))
+                keys = (config.collision_key,) if config.collision_key else ()
+                new = collect(env, policy, config.steps_per_iteration, rng, info_keys=keys)
                 target = target.concat(new)
                 log.collected(new, config.collision_key, policy)
         with clock("learner"):  # lines 6–7: relabel source rewards with the current classifiers, train offline

@@ -31,6 +31,7 @@ _EXPERIMENTS: dict[str, str] = {
     "gridworld": "shiftrl.experiments.gridworld",
     "highway": "shiftrl.experiments.highway",
     "highway-budget": "shiftrl.experiments.highway_budget",
+    "transfer": "shiftrl.experiments.custom",
 }
 
 
@@ -67,14 +68,20 @@ def run_experiment(
     config_file: Path | None = None,
     quiet: bool = False,
     base: Any = None,
+    tensorboard: Path | None = None,
 ) -> list[dict[str, Any]]:
     """Resolve the preset (TOML file, then ``--set`` overrides), run every method × seed, write the report.
 
     The same resolved config — data, budgets, learner, classifier and graph — is used for every method; only
-    ``transfer.method`` differs between runs of a sweep.
+    ``transfer.method`` differs between runs of a sweep. With ``tensorboard``, every run's per-iteration metrics
+    are also written there as TensorBoard scalars, as each run finishes (resumed runs: at the end).
     """
     if preset not in exp.presets:
         raise ValueError(f"--preset: unknown preset {preset!r} (valid: {', '.join(exp.presets)})")
+    if tensorboard is not None:
+        from shiftrl.experiments import tensorboard as tb
+
+        tb.check_tensorboard()
     config = resolve(base if base is not None else exp.presets[preset], file=config_file, overrides=overrides)
     specs = [RunSpec(config=config.with_method(m), seed=s) for m in methods for s in seeds]
     sweep_config = {
@@ -85,6 +92,13 @@ def run_experiment(
         "overrides": list(overrides),
         "config": to_dict(config),
     }
+    logged: set[str] = set()
+
+    def log_run(spec: RunSpec, record: dict[str, Any]) -> None:
+        if tensorboard is not None:
+            tb.write_run(tensorboard, record)
+            logged.add(spec.run_id)
+
     records = run_sweep(
         exp.run_fn,
         specs,
@@ -94,7 +108,12 @@ def run_experiment(
         workers=workers,
         sweep_config=sweep_config,
         quiet=quiet,
+        on_record=log_run if tensorboard is not None else None,
     )
+    if tensorboard is not None:
+        for record in records:
+            if record["run_id"] not in logged:
+                tb.write_run(tensorboard, record)
     written = exp.report(out)
     table = written.get("table")
     if table is not None and not quiet:
