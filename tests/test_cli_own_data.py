@@ -77,6 +77,12 @@ def test_transfer_writes_the_sweep_layout_with_a_policy_per_run(sweep: Path) -> 
     assert code == 0 and "table" in out
 
 
+def test_config_describes_the_transfer_fields() -> None:
+    code, out, err = invoke("config", "transfer")
+    assert code == 0, err
+    assert "env_kwargs" in out and "initial_steps" in out and "transfer.graph.embedding" in out
+
+
 def test_tensorboard_has_the_records_scalars(sweep: Path) -> None:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

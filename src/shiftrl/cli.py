@@ -524,7 +524,9 @@ def rerun(
 @app.command("config")
 def show_config(
     experiment: Annotated[str, typer.Argument(help="gridworld, highway or transfer.")] = "gridworld",
-    preset: PresetOpt = "paper",
+    preset: Annotated[
+        str | None, typer.Option(help="Preset to show (default: paper, or the first one the experiment has).")
+    ] = None,
 ) -> None:
     """Print every config field of an experiment preset: name, type, value and what it means."""
 
@@ -533,9 +535,10 @@ def show_config(
         from shiftrl.experiments.sweeps import presets_of
 
         presets = presets_of(experiment)
-        if preset not in presets:
+        name = preset if preset is not None else ("paper" if "paper" in presets else next(iter(presets)))
+        if name not in presets:
             raise UserError(f"--preset: unknown preset {preset!r} for {experiment} (valid: {', '.join(presets)})")
-        typer.echo(describe(presets[preset]))
+        typer.echo(describe(presets[name]))
 
     _run_guarded(go)
 
