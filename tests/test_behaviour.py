@@ -43,7 +43,7 @@ def obs(*keys: int) -> np.ndarray:
 
 def test_graph_states_act_greedily_and_others_fall_back() -> None:
     # s0: action 1 is good, action 0 bad; s1: only action 0 recorded (bad); s2 is a leaf; s9 unknown.
-    g = graph_of([(0, 0, -1.0, 1, True), (0, 1, 1.0, 2, True), (1, 0, -3.0, 2, True)])
+    g = graph_of([(0, 0, -1.0, 1, True), (0, 1, 1.0, 2, True), (1, 0, -3.0, 2, True)], untried_value=None)
     fallback = Recorder(2)
     policy = GraphBehaviourPolicy(g, None, fallback, np.random.default_rng(0))
     actions = policy(obs(0, 1, 2, 9, 0))
@@ -232,3 +232,32 @@ def test_collect_on_a_vector_env() -> None:
     data = collect(envs, policy, 90, np.random.default_rng(2))
     assert len(data) == 90 and g.n_transitions == 91 and policy.n_steps == 90
     envs.close()
+
+
+@pytest.mark.parametrize("untried_value", [None, 0.0])
+def test_a_trapped_agent_escapes_with_the_untried_action_prior(untried_value: float | None) -> None:
+    # Maze seed 1 in miniature: at the start cell the graph's only recorded action ("up") bumps into the border;
+    # the other three actions are known elsewhere (the cell below), never tried here.
+    from shiftrl.envs.gridworld import GridWorld, one_hot_cells
+    from shiftrl.evaluation import longest_run
+
+    env = GridWorld("S..\n...\n..G", max_steps=40)
+    cell = lambda r, c: one_hot_cells(np.array([[r, c]]), 3, 3)  # noqa: E731
+    emb = IdentityEmbedding().fit(cell(0, 0))
+    key = lambda r, c: int(emb.keys(cell(r, c))[0])  # noqa: E731
+    g = TransitionGraph(GraphConfig(alpha=0.0, untried_value=untried_value), embedding=emb)
+    g.add(key(0, 0), 0, -0.1, key(0, 0), False)  # up at the start: a collision
+    for a, nxt in ((1, (2, 0)), (2, (1, 0)), (3, (1, 1))):
+        g.add(key(1, 0), a, -0.1, key(*nxt), False)
+    g.solve()
+    policy = GraphBehaviourPolicy(g, None, Recorder(3), np.random.default_rng(0))
+    data = collect(env, policy, 40, np.random.default_rng(1), info_keys=("collision",))
+    collisions = np.asarray(data.infos["collision"])
+    run = longest_run(collisions, np.asarray(data.episode_ids))
+    if untried_value is None:  # eq. 8 as printed: the bump is repeated for the whole episode
+        assert run == 40 and policy.n_untried_steps == 0
+    else:  # every recorded action is worth less than the prior: the graph tries the others, each at most once
+        assert run <= 2 and policy.n_untried_steps >= 1
+        # An untried (s, a) is recorded once executed, so it is never "untried" twice.
+        assert policy.n_untried_steps <= g.n_pairs - 4
+        assert data.terminations.any()  # and the episode reaches the goal

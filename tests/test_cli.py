@@ -47,7 +47,7 @@ def test_config_describes_every_field() -> None:
         (("--seeds", "0,x"), "--seeds: expected non-negative integers, got 'x' in '0,x'"),
         (("--seeds", "1,1"), "--seeds: duplicate entries in '1,1'"),
         (("--preset", "huge"), "--preset: unknown preset 'huge' (valid: paper, quick, smoke)"),
-        (("--layouts", "nope"), "--layouts: unknown layout pair 'nope' (valid: paper, detour, disjoint, maze)"),
+        (("--layouts", "nope"), "--layouts: unknown layout pair 'nope' (valid: paper, detour, disjoint, maze, comb)"),
         (("--backend", "slurm"), "--backend: expected local, ray or inline, got 'slurm'"),
         (("--set", "transfer.awac.lamb=0.3"), "unknown key 'transfer.awac.lamb'"),
         (("--set", "transfer.iterations=many"), "transfer.iterations"),
@@ -56,6 +56,14 @@ def test_config_describes_every_field() -> None:
         (("--set", "transfer.correction.xi=1.5"), "xi: expected a fraction in (0, 1], got 1.5"),
         (("--set", "transfer.correction.reward=scaled"), "'transfer.correction.reward': expected Literal['eq14', "),
         (("--set", "transfer.correction.source_filter=best"), "'transfer.correction.source_filter': expected Literal"),
+        (
+            ("--set", "transfer.graph.untried_value=nan"),
+            "GraphConfig.untried_value: expected None or a finite value, got nan",
+        ),
+        (
+            ("--set", "transfer.graph.untried_value=inf"),
+            "GraphConfig.untried_value: expected None or a finite value, got inf",
+        ),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, args: tuple[str, ...], message: str) -> None:
@@ -78,6 +86,26 @@ def test_layout_file_errors(tmp_path: Path) -> None:
     assert code == 2 and "missing.txt: no such file" in err
     code, _, err = invoke("gridworld", "--source-layout", str(ok))
     assert code == 2 and "--source-layout and --target-layout go together" in err
+
+
+def test_unreachable_goal_and_too_large_layouts_exit_2_and_write_nothing(tmp_path: Path) -> None:
+    ok = tmp_path / "ok.txt"
+    ok.write_text("S..\n...\n..G\n")
+    walled = tmp_path / "walled.txt"
+    walled.write_text("S..\n###\n..G\n")
+    huge = tmp_path / "huge.txt"
+    huge.write_text("S" + "." * 64 + "\n" + ("." * 65 + "\n") * 62 + "G" + "." * 64 + "\n")  # 64x65 cells
+    cases = [
+        (ok, walled, "target_layout: the target's goal G at (2, 2) cannot be reached from its start S at (0, 0)"),
+        (huge, huge, "source_layout: layout: 64x65 = 4160 cells; the one-hot observation allows at most"),
+    ]
+    for source, target, message in cases:
+        out = tmp_path / "o"
+        args = ("gridworld", "--source-layout", str(source), "--target-layout", str(target), "--preset", "smoke")
+        code, _, err = invoke(*args, "--out", str(out))
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1 and message in lines[0], err
+        assert not out.exists()
 
 
 def test_report_on_missing_or_foreign_dir(tmp_path: Path) -> None:

@@ -27,6 +27,7 @@ from shiftrl.graph import (
     empirical_dynamics_target_first,
     intrinsic_reward,
     state_values,
+    state_values_untried,
 )
 
 Transition = tuple[int, int, float, int, bool]  # (key, action, reward, next_key, terminal)
@@ -42,12 +43,14 @@ def reference_q(
     targets: Sequence[bool] | None = None,
     override: bool = True,
     self_loop_bonus: bool = True,
+    untried: float | None = None,
 ) -> dict[tuple[int, int], float]:
     """``sweeps`` synchronous sweeps of eq. 8 from Q = 0, with dicts and loops only.
 
     ``targets[i]``: whether transition ``i`` is a target one (default: all are). With ``override``, a pair with any
     target transition takes ``p̂`` from its target transitions alone. Without ``self_loop_bonus``, edges s → s get
-    no intrinsic reward.
+    no intrinsic reward. With ``untried`` (``GraphConfig.untried_value``), a state with some but not all of the
+    actions seen anywhere recorded has ``V = max(its Q, untried)``.
     """
     targets = [True] * len(transitions) if targets is None else list(targets)
     count: dict[tuple[int, int, int, bool], int] = {}
@@ -81,6 +84,8 @@ def reference_q(
         v = {}
         for s in states:
             seen = [value for (s_, _), value in q.items() if s_ == s]
+            if untried is not None and 0 < len(seen) < len({a for _, a in q}):
+                seen.append(untried)
             v[s] = max(seen) if seen else leaf
         q = {
             sa: sum(p * (r_hat + (0.0 if t else gamma * v[s2])) for s2, t, p, r_hat in outs)
@@ -172,6 +177,16 @@ def test_state_values_by_hand() -> None:
     np.testing.assert_array_equal(v, [3.0, 7.0, -2.0, 7.0])
 
 
+def test_state_values_untried_by_hand() -> None:
+    # Vertex 0: both of 2 actions recorded (max 3); vertex 1: none (leaf); vertex 2: one of 2 (-2 < prior -1);
+    # vertex 3: one of 2, above the prior.
+    q, owner = np.array([1.0, 3.0, -2.0, 0.5]), np.array([0, 0, 2, 3])
+    v = state_values_untried(q, owner, 4, n_actions=2, untried_value=-1.0, leaf_value=7.0)
+    np.testing.assert_array_equal(v, [3.0, 7.0, -1.0, 0.5])
+    # With every action recorded it is eq. 8 as printed.
+    np.testing.assert_array_equal(state_values_untried(q, owner, 4, 1, -1.0, 7.0), state_values(q, owner, 4, 7.0))
+
+
 # ------------------------------------------------------------------ value iteration on a known MDP
 GAMMA = 0.9
 KNOWN_MDP: list[Transition] = [
@@ -200,14 +215,61 @@ def test_solve_matches_known_q_star() -> None:
     np.testing.assert_allclose(g.values(np.array([0, 5, 99])), [v0, 0.0, np.nan])
 
 
-def test_unseen_action_is_never_selected() -> None:
-    g = build(KNOWN_MDP, GraphConfig(alpha=0.0, gamma=GAMMA))
+def test_unseen_action_is_never_selected_with_eq8_as_printed() -> None:
+    g = build(KNOWN_MDP, GraphConfig(alpha=0.0, gamma=GAMMA, untried_value=None))
     g.solve()
     assert g.q_values(4) == {0: pytest.approx(-5.0)}  # an unseen action would be 0 > -5 if it were not masked
     actions, found = g.greedy_actions(np.array([4, 4, 0, 5, 42]), np.random.default_rng(0))
     np.testing.assert_array_equal(found, [True, True, True, False, False])  # s5: a vertex without actions
     np.testing.assert_array_equal(actions[:3], [0, 0, 0])
     np.testing.assert_array_equal(g.contains(np.array([4, 5, 42])), [True, True, False])
+
+
+# A trap: at s0 the only recorded action bumps into the wall (s0 → s0, -0.1); a1 is recorded elsewhere only
+# (s1 --a1--> goal), so it is untried at s0.
+TRAP: list[Transition] = [(0, 0, -0.1, 0, False)] * 3 + [(1, 1, 10.0, 2, True)]
+
+
+def test_untried_action_prior_enters_eq8_and_the_greedy_choice() -> None:
+    printed = build(TRAP, GraphConfig(alpha=0.0, gamma=0.9, untried_value=None, solve_tol=1e-13))
+    printed.solve()
+    assert printed.q_values(0) == {0: pytest.approx(-0.1 / (1 - 0.9))}  # eq. 8 as printed: bump forever, -1
+    actions, found = printed.greedy_actions(np.zeros(5, dtype=np.int64), np.random.default_rng(0))
+    assert found.all() and (actions == 0).all()
+
+    g = build(TRAP, GraphConfig(alpha=0.0, gamma=0.9, untried_value=-0.5, solve_tol=1e-13))
+    g.solve()
+    # V(s0) = max(Q(s0, a0), -0.5) = -0.5, so Q(s0, a0) = -0.1 + 0.9 · (-0.5) = -0.55.
+    assert g.q_values(0) == {0: pytest.approx(-0.55)}
+    np.testing.assert_allclose(g.values(np.array([0, 1, 2])), [-0.5, 10.0, 0.0])
+    reference = reference_q(TRAP, 0.9, 0.0, 0.0, 300, untried=-0.5)
+    assert g.q_values(0) == {0: pytest.approx(reference[(0, 0)])}
+    actions, found = g.greedy_actions(np.array([0, 0, 1]), np.random.default_rng(0))
+    np.testing.assert_array_equal(found, [True, True, True])
+    np.testing.assert_array_equal(actions, [1, 1, 1])  # the untried a1 at s0; s1's recorded a1
+    np.testing.assert_array_equal(g.has_pairs(np.array([0, 0, 1, 7]), np.array([0, 1, 1, 0])), [1, 0, 1, 0])
+    # A prior no better than the recorded action (tie included) keeps the recorded one.
+    tie = build(TRAP, GraphConfig(alpha=0.0, gamma=0.9, untried_value=-1.0, solve_tol=1e-13))
+    tie.solve()
+    actions, _ = tie.greedy_actions(np.zeros(5, dtype=np.int64), np.random.default_rng(0))
+    assert (actions == 0).all()
+    # The online paths (a pair backup, a reverse episode sweep) apply the same max.
+    # From Q = 0: -0.1, then -0.1 + 0.9 · (-0.1) = -0.19 (both above the prior); 300 more steps reach the floor.
+    online = build(TRAP, GraphConfig(alpha=0.0, gamma=0.9, untried_value=-0.5))
+    online.update_episode(np.array([0, 0]), np.array([0, 0]))
+    assert online.values(np.array([0]))[0] == pytest.approx(-0.19)
+    online.update_episode(np.zeros(300, dtype=np.int64), np.zeros(300, dtype=np.int64))
+    assert online.values(np.array([0]))[0] == pytest.approx(-0.5)
+    online.update_pairs(np.array([0]), np.array([0]))
+    assert online.q_values(0)[0] == pytest.approx(-0.55)
+
+
+def test_a_new_action_raises_every_other_vertex_to_the_prior() -> None:
+    g = build([(0, 0, -1.0, 1, True), (1, 0, -1.0, 0, True)], GraphConfig(alpha=0.0, untried_value=-0.5))
+    g.update_pairs(np.array([0, 1]), np.array([0, 0]))
+    np.testing.assert_allclose(g.values(np.array([0, 1])), [-1.0, -1.0])  # action 0 is the whole vocabulary
+    g.add(1, 1, 0.0, 1, True)  # action 1 appears at s1: untried at s0
+    np.testing.assert_allclose(g.values(np.array([0])), [-0.5])
 
 
 # s0 --a0--> s1 (the door) seen 10 times in the source; the target bumped into the closed door once (s0 → s0).
@@ -290,7 +352,8 @@ KNOWN_TARGETS = [True, False, False, False, True, True, False, True]
     ("targets", "override"), [(None, True), (KNOWN_TARGETS, True), (KNOWN_TARGETS, False), ([False] * 8, True)]
 )
 def test_update_sampled_and_update_pairs_are_jacobi_backups(targets: list[bool] | None, override: bool) -> None:
-    g = build(KNOWN_MDP, GraphConfig(alpha=0.1, gamma=GAMMA, target_overrides_source=override), targets)
+    config = GraphConfig(alpha=0.1, gamma=GAMMA, target_overrides_source=override, self_loop_bonus=True)
+    g = build(KNOWN_MDP, config, targets)
     g.update_pairs(np.array([2, 1]), np.array([0, 0]))
     assert all_q(g)[(2, 0)] == pytest.approx(reference_q(KNOWN_MDP, GAMMA, 0.1, 0.0, 1, targets, override)[(2, 0)])
     rng = np.random.default_rng(0)
@@ -299,7 +362,7 @@ def test_update_sampled_and_update_pairs_are_jacobi_backups(targets: list[bool] 
     expected = reference_q(KNOWN_MDP, GAMMA, 0.1, 0.0, 400, targets, override)
     for sa, value in all_q(g).items():
         assert value == pytest.approx(expected[sa], abs=1e-6)
-    solved = build(KNOWN_MDP, GraphConfig(alpha=0.1, gamma=GAMMA, target_overrides_source=override), targets)
+    solved = build(KNOWN_MDP, config, targets)
     solved.solve(tol=1e-12)
     assert all_q(solved) == pytest.approx(all_q(g), abs=1e-6)  # sampled updates and solve share p̂
 
@@ -325,17 +388,35 @@ tagged_lists = st.lists(st.tuples(transition_items, st.booleans()), min_size=0, 
     leaf=st.sampled_from([0.0, -1.0, 2.5]),
     sweeps=st.integers(1, 12),
     override=st.booleans(),
+    untried=st.sampled_from([None, 0.0, -3.0]),
+    self_loop=st.booleans(),
 )
 def test_solve_equals_python_reference(
-    tagged: list[tuple[Transition, bool]], gamma: float, alpha: float, leaf: float, sweeps: int, override: bool
+    tagged: list[tuple[Transition, bool]],
+    gamma: float,
+    alpha: float,
+    leaf: float,
+    sweeps: int,
+    override: bool,
+    untried: float | None,
+    self_loop: bool,
 ) -> None:
     transitions = [tr for tr, _ in tagged]
     targets = [is_target for _, is_target in tagged]
-    config = GraphConfig(alpha=alpha, gamma=gamma, leaf_value=leaf, target_overrides_source=override)
+    config = GraphConfig(
+        alpha=alpha,
+        gamma=gamma,
+        leaf_value=leaf,
+        target_overrides_source=override,
+        untried_value=untried,
+        self_loop_bonus=self_loop,
+    )
     g = build(transitions, config, targets)
     used = g.solve(tol=0.0, max_sweeps=sweeps)
     assert (used == 0) if not transitions else (1 <= used <= sweeps)  # tol=0 stops only at an exact fixed point
-    expected = reference_q(transitions, gamma, alpha, leaf, sweeps, targets, override)
+    expected = reference_q(
+        transitions, gamma, alpha, leaf, sweeps, targets, override, self_loop_bonus=self_loop, untried=untried
+    )
     got = all_q(g)
     assert got.keys() == expected.keys()
     for sa, value in expected.items():
@@ -388,7 +469,10 @@ def test_many_single_adds_exercise_snapshot_rebuilds() -> None:
         if len(one) % 97 == 0:
             one.update_sampled(16, rng)
     one.solve(tol=1e-13)  # warm-started from the sampled updates: compare the fixed points
-    expected = reference_q(trs, 0.8, GraphConfig().alpha, 0.0, 200)
+    cfg = one.config  # the defaults, remedies included
+    expected = reference_q(
+        trs, 0.8, cfg.alpha, 0.0, 200, self_loop_bonus=cfg.self_loop_bonus, untried=cfg.untried_value
+    )
     got = all_q(one)
     assert got.keys() == expected.keys()
     for sa, value in expected.items():
@@ -452,6 +536,8 @@ def test_add_many_rejects_bad_input() -> None:
         ("n_bins", 1),
         ("bins_features", ()),
         ("target_overrides_source", 1),
+        ("untried_value", math.nan),
+        ("untried_value", math.inf),
     ],
 )
 def test_config_validation(field: str, value: object) -> None:

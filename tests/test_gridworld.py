@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from shiftrl.envs.gridworld import (
     ACTION_DELTAS,
     BUILTIN_LAYOUTS,
+    MAX_CELLS,
     GridWorld,
     GridWorldConfig,
     Layout,
@@ -137,13 +138,13 @@ def test_load_layout_reads_files_and_prefixes_errors_with_the_path(tmp_path: Pat
 
 
 def test_builtin_names_and_unknown_name() -> None:
-    assert BUILTIN_LAYOUTS == ("paper", "detour", "disjoint", "maze")
+    assert BUILTIN_LAYOUTS == ("paper", "detour", "disjoint", "maze", "comb")
     with pytest.raises(ValueError) as info:
         builtin_layout("nope")
-    assert str(info.value) == "unknown builtin layout 'nope'; expected one of paper, detour, disjoint, maze"
+    assert str(info.value) == "unknown builtin layout 'nope'; expected one of paper, detour, disjoint, maze, comb"
 
 
-@pytest.mark.parametrize("name", BUILTIN_LAYOUTS)
+@pytest.mark.parametrize("name", ["paper", "detour", "disjoint", "maze"])
 def test_builtin_pairs_share_frame_start_top_left_goal_bottom_left(name: str) -> None:
     source, target = builtin_layout(name)
     assert (source.height, source.width) == (target.height, target.width)
@@ -160,6 +161,7 @@ EXPECTED_STEPS = {
     "detour": (7, 13, 13),
     "disjoint": (21, 13, None),
     "maze": (33, 15, 55),
+    "comb": (32, 44, 52),  # up the shaft 10 + right 22; right 28 + up 10 + left 6; right 32 + up 10 + left 10
 }
 
 
@@ -388,7 +390,7 @@ def test_env_accepts_builtin_names_text_and_layouts() -> None:
     [
         ("paper", "layout 'paper' is neither layout text nor a builtin 'NAME:source' / 'NAME:target'"),
         ("paper:middle", "layout 'paper:middle' is neither layout text nor a builtin"),
-        ("nope:target", "unknown builtin layout 'nope'; expected one of paper, detour, disjoint, maze"),
+        ("nope:target", "unknown builtin layout 'nope'; expected one of paper, detour, disjoint, maze, comb"),
         ("S..\n...", "layout: no 'G' found"),
     ],
 )
@@ -528,3 +530,27 @@ def test_collect_records_collisions_and_cells() -> None:
     # On this layout the agent stays in place exactly when it collides (there are no self-loops otherwise).
     np.testing.assert_array_equal(stayed, ds.infos["collision"])
     assert ds.truncations.sum() >= 1
+
+
+def test_comb_is_large_and_random_target_data_never_reaches_its_opening() -> None:
+    # Issue 14: the regime where the paper reports that Target fails. The opening is the one cell free only in the
+    # target; the 10k uniformly random initial transitions of the paper preset (the data every method gets) never
+    # stand on it for seeds 0-4 (a throwaway script checked seeds 0-39: the furthest corridor column any seed
+    # reached was 25 of the 28 needed).
+    from dataclasses import replace
+
+    from shiftrl.experiments.gridworld import PRESETS, make_target_data
+
+    source, target = builtin_layout("comb")
+    assert target.height >= 20 and target.width >= 20 and target.n_cells <= MAX_CELLS
+    opening = np.argwhere(source.obstacle_mask & target.free_mask)
+    assert opening.tolist() == [[1, 28]]
+    path = shortest_path(target)
+    assert path is not None and (1, 28) in path  # the optimum needs it
+    assert optimal_return(target) > common_path_return(source, target)
+    config = replace(PRESETS["paper"], layouts="comb")
+    for seed in range(5):
+        data = make_target_data(config, seed)
+        assert len(data) == 10_000
+        cells = cell_of(np.concatenate([data.observations, data.next_observations]), target.width)
+        assert not ((cells[:, 0] == 1) & (cells[:, 1] == 28)).any(), seed

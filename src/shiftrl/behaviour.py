@@ -74,6 +74,7 @@ class GraphBehaviourPolicy:
         self.config = config
         self._n_steps = 0
         self._n_graph_steps = 0
+        self._n_untried_steps = 0
         self._last_obs: np.ndarray | None = None
         self._last_keys = np.zeros(0, dtype=np.int64)
         self._last_from_graph = np.zeros(0, dtype=bool)
@@ -92,6 +93,12 @@ class GraphBehaviourPolicy:
         return self._n_graph_steps
 
     @property
+    def n_untried_steps(self) -> int:
+        """Graph actions that were untried at their state (``GraphConfig.untried_value``); each such (s, a) is
+        recorded once executed, so this is at most the number of untried pairs the collection met."""
+        return self._n_untried_steps
+
+    @property
     def hit_rate(self) -> float:
         """Fraction of steps served by the graph (0 before any step)."""
         return self._n_graph_steps / self._n_steps if self._n_steps else 0.0
@@ -105,6 +112,7 @@ class GraphBehaviourPolicy:
         """Zero the step counters (e.g. between collection iterations)."""
         self._n_steps = 0
         self._n_graph_steps = 0
+        self._n_untried_steps = 0
 
     def reset_episodes(self) -> None:
         """Forget the episodes in progress (call when the environments are reset from outside)."""
@@ -125,12 +133,17 @@ class GraphBehaviourPolicy:
 
     def counters(self) -> dict[str, int]:
         """The step counters, for summing a worker copy's back into this policy (:meth:`add_counters`)."""
-        return {"n_steps": self._n_steps, "n_graph_steps": self._n_graph_steps}
+        return {
+            "n_steps": self._n_steps,
+            "n_graph_steps": self._n_graph_steps,
+            "n_untried_steps": self._n_untried_steps,
+        }
 
     def add_counters(self, counters: dict[str, int]) -> None:
         """Add a worker copy's :meth:`counters` to this policy's (so :attr:`hit_rate` covers every worker)."""
         self._n_steps += int(counters["n_steps"])
         self._n_graph_steps += int(counters["n_graph_steps"])
+        self._n_untried_steps += int(counters.get("n_untried_steps", 0))
 
     # ---------------------------------------------------------------- acting
     def _keys(self, observations: np.ndarray) -> np.ndarray:
@@ -147,6 +160,9 @@ class GraphBehaviourPolicy:
         b = len(obs)
         keys = self._keys(obs)
         greedy, found = self.graph.greedy_actions(keys, self.rng)
+        if self.graph.config.untried_value is not None and found.any():
+            # Steps on which the graph chose an action it had never recorded there (GraphConfig.untried_value).
+            self._n_untried_steps += int((found & ~self.graph.has_pairs(keys, greedy)).sum())
         fallback_rows = np.flatnonzero(~found)
         fallback = None
         if fallback_rows.size:

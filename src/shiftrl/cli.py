@@ -174,7 +174,7 @@ ImportOpt = Annotated[
 
 @app.command()
 def gridworld(
-    layouts: Annotated[str, typer.Option(help="Built-in layout pair: paper, detour, disjoint, maze.")] = "paper",
+    layouts: Annotated[str, typer.Option(help="Built-in layout pair: paper, detour, disjoint, maze, comb.")] = "paper",
     source_layout: Annotated[Path | None, typer.Option(help="Source layout file (with --target-layout).")] = None,
     target_layout: Annotated[Path | None, typer.Option(help="Target layout file (with --source-layout).")] = None,
     methods: MethodsOpt = "source,target,darc,ours",

@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
 
 from shiftrl.data.collect import Policy
 
-if TYPE_CHECKING:
-    from shiftrl.envs.pool import EnvPool
-
-__all__ = ["EvalResult", "evaluate"]
+__all__ = ["EvalResult", "ParallelEvaluator", "evaluate", "longest_run", "per_thousand"]
 
 
 @dataclass(frozen=True)
@@ -41,8 +38,55 @@ class EvalResult:
         )
 
 
+@runtime_checkable
+class ParallelEvaluator(Protocol):
+    """Environments that evaluate with workers of their own, e.g. :class:`~shiftrl.envs.pool.EnvPool`.
+
+    As :class:`shiftrl.data.ParallelCollector`: defined here so that this module never imports the pool.
+    """
+
+    def evaluate(
+        self, policy: Policy, n_episodes: int, rng: np.random.Generator, collision_key: str, max_steps: int, /
+    ) -> EvalResult: ...
+
+
+def longest_run(flags: np.ndarray, episode_ids: np.ndarray) -> int:
+    """Longest run of consecutive True ``flags`` within one episode (the safety metric of issue 14).
+
+    A run ends at a False flag or where ``episode_ids`` changes between neighbours, so two episodes' collisions
+    never join. Vectorised: the start of the current run is a running maximum of the break positions.
+
+    Args:
+        flags: ``(N,)`` bool, e.g. the ``collision`` info column of collected transitions in time order.
+        episode_ids: ``(N,)`` episode id of each transition (transitions of one episode contiguous).
+
+    Returns:
+        The longest run's length (0 when no flag is set or ``N == 0``).
+    """
+    f = np.asarray(flags, dtype=bool)
+    ep = np.asarray(episode_ids)
+    if f.ndim != 1 or ep.shape != f.shape:
+        raise ValueError(f"longest_run: expected flags and episode_ids of one shape (N,), got {f.shape}, {ep.shape}")
+    if not f.any():
+        return 0
+    idx = np.arange(len(f), dtype=np.int64)
+    new_episode = np.r_[True, ep[1:] != ep[:-1]]
+    # Position of the last transition that is not part of the run ending at i: i itself where the flag is off,
+    # i - 1 where a flagged transition opens an episode.
+    breaks = np.where(~f, idx, np.where(new_episode, idx - 1, -1))
+    start = np.maximum.accumulate(breaks)
+    return int(np.max(np.where(f, idx - start, 0)))
+
+
+def per_thousand(count: int, steps: int) -> float:
+    """``1000 · count / steps``: e.g. collisions per 1,000 target interactions (0 when ``steps`` is 0)."""
+    if count < 0 or steps < 0:
+        raise ValueError(f"per_thousand: expected count >= 0 and steps >= 0, got count={count}, steps={steps}")
+    return 1000.0 * count / steps if steps else 0.0
+
+
 def evaluate(
-    env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | EnvPool,
+    env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | ParallelEvaluator,
     policy: Policy,
     n_episodes: int,
     rng: np.random.Generator,
@@ -54,15 +98,13 @@ def evaluate(
     With ``B`` sub-environments, sub-environment ``i`` runs a fixed quota of episodes (``n // B``, one more for the
     first ``n % B``). A fixed quota matters: keeping "the first n episodes to finish" would favour short episodes,
     and in driving tasks short episodes are the crashes. An :class:`~shiftrl.envs.pool.EnvPool` gives the same
-    quotas to its workers, which run them independently with copies of ``policy``.
+    quotas to its workers, which run them independently with copies of ``policy`` (any
+    :class:`ParallelEvaluator` gets the whole request).
     """
     if n_episodes <= 0:
         raise ValueError(f"evaluate: n_episodes must be positive, got {n_episodes}")
-    from shiftrl.envs.pool import EnvPool  # lazy: the pool module imports this one in its workers
-
-    if isinstance(env, EnvPool):
-        result: EvalResult = env.evaluate(policy, n_episodes, rng, collision_key, max_steps)
-        return result
+    if isinstance(env, ParallelEvaluator):
+        return env.evaluate(policy, n_episodes, rng, collision_key, max_steps)
     vector = isinstance(env, gym.vector.VectorEnv)
     b = env.num_envs if isinstance(env, gym.vector.VectorEnv) else 1
     quota = np.full(b, n_episodes // b) + (np.arange(b) < n_episodes % b)

@@ -62,6 +62,7 @@ __all__ = [
     "make_action_embedding",
     "make_embedding",
     "state_values",
+    "state_values_untried",
 ]
 
 BinsStrategy = Literal["uniform", "quantile", "kmeans"]
@@ -97,16 +98,26 @@ class GraphConfig:
     filter admits source transitions the classifier wrongly believes; where the target has tried (s, a), its own
     outcome is the evidence."""
 
-    self_loop_bonus: bool = True
-    """Pay eq. 7's count bonus also on edges with φ(s') = φ(s) (True: eq. 7 as printed). False: a transition that
-    stays where it is earns no novelty. Why one may want False: value iteration turns the bonus of a rarely
-    visited state s into ≈ α·r_int(s)/(1 − γ) for an action that loops at s (bumping into a wall), so the greedy
-    graph policy repeats the bump until the count catches up (gridworld paper preset, ours: 54.2 → 32.4
-    collisions, same score — docs/results.md)."""
+    self_loop_bonus: bool = False
+    """Pay eq. 7's count bonus also on edges with φ(s') = φ(s) (True: eq. 7 as printed). False (the default): a
+    transition that stays where it is — a collision that changes nothing — earns no novelty. Why: value iteration
+    turns the bonus of a rarely visited state s into ≈ α·r_int(s)/(1 − γ) for an action that loops at s
+    (bumping into a wall), so the greedy graph policy repeats the bump until the count catches up (gridworld paper
+    preset, ours: 54.2 → 32.4 collisions, same score; highway quick: within seed noise — docs/results*.md)."""
 
     leaf_value: float = 0.0
     """V(s') bootstrapped from a non-terminal edge into a vertex with no recorded action (a state the data reached
     but never left): 0 is the paper's Q initialisation; a positive value makes the frontier optimistic."""
+
+    untried_value: float | None = 0.0
+    """Q of an action that the graph knows (recorded at some vertex) but that was never taken at this vertex: an
+    edge to an unknown outcome, with this stated prior as its value, entering eq. 8's max and the greedy choice
+    (ties go to recorded actions). None: eq. 8 as printed (max over recorded actions only; an untried action is
+    never chosen). Why: when the only recorded action at a state bumps into a wall, eq. 8 as printed repeats it
+    until the episode ends (maze seed 1: 3,045 collisions at one cell); with a prior, the graph tries another
+    action once every recorded one is worth less, and each untried (s, a) can be tried at most once before it is
+    recorded. The default 0 is the paper's initial Q and the leaf_value default: an unknown outcome is valued
+    like a state the data never left."""
 
     sampled_batch_size: int = 64
     """(s, a) pairs drawn uniformly (with replacement) for the per-step sampled update (Algorithm 1, line 23)."""
@@ -151,6 +162,12 @@ class GraphConfig:
             ("target_overrides_source", isinstance(self.target_overrides_source, bool), "a bool"),
             ("self_loop_bonus", isinstance(self.self_loop_bonus, bool), "a bool"),
             ("leaf_value", math.isfinite(self.leaf_value), "a finite value"),
+            (
+                "untried_value",
+                self.untried_value is None
+                or (not isinstance(self.untried_value, bool) and math.isfinite(self.untried_value)),
+                "None or a finite value",
+            ),
             ("sampled_batch_size", self.sampled_batch_size >= 1, "an integer >= 1"),
             ("solve_tol", math.isfinite(self.solve_tol) and self.solve_tol >= 0.0, "a finite value >= 0"),
             ("solve_max_sweeps", self.solve_max_sweeps >= 1, "an integer >= 1"),
@@ -293,6 +310,38 @@ def state_values(q: np.ndarray, sa_vertex: np.ndarray, n_vertices: int, leaf_val
     np.maximum.at(best, sa_vertex, q)
     has_action = np.bincount(sa_vertex, minlength=n_vertices) > 0
     out: np.ndarray = np.where(has_action, best, leaf_value)
+    return out
+
+
+def state_values_untried(
+    q: np.ndarray,
+    sa_vertex: np.ndarray,
+    n_vertices: int,
+    n_actions: int,
+    untried_value: float,
+    leaf_value: float = 0.0,
+) -> np.ndarray:
+    """Eq. 8's max with untried actions as edges to an unknown outcome worth ``untried_value`` (the remedy).
+
+    ``V(s) = max(max_{a recorded at s} Q(s, a), u)`` at a vertex with fewer than ``n_actions`` recorded actions,
+    :func:`state_values` elsewhere; a vertex with no recorded action keeps ``leaf_value`` (the learned policy acts
+    there, Algorithm 1 line 19).
+
+    Args:
+        q: ``(n_sa,)`` ``Q`` of each recorded pair.
+        sa_vertex: ``(n_sa,)`` vertex index of each pair (a vertex's pairs have distinct actions).
+        n_vertices: number of vertices.
+        n_actions: size of the action vocabulary (actions recorded anywhere in the graph).
+        untried_value: ``u``, the prior Q of an untried action.
+        leaf_value: value of a vertex with no recorded action.
+
+    Returns:
+        ``(n_vertices,)`` float64 values.
+    """
+    values = state_values(q, sa_vertex, n_vertices, leaf_value)
+    n_recorded = np.bincount(sa_vertex, minlength=n_vertices)
+    has_untried = (n_recorded > 0) & (n_recorded < n_actions)
+    out: np.ndarray = np.where(has_untried, np.maximum(values, untried_value), values)
     return out
 
 
@@ -1063,7 +1112,32 @@ class TransitionGraph:
         hit_rows = rows[owner[order[last]]]
         actions[hit_rows] = self._actions.keys[self._sa_action.data[winners]]
         found[hit_rows] = True
+        u = self.config.untried_value
+        if u is not None:
+            # The remedy (GraphConfig.untried_value): where every recorded action is worth less than the prior of
+            # an untried one, try one of those, uniformly (ties with a recorded action keep the recorded one).
+            n_act = self._actions.n
+            n_rec = np.bincount(owner, minlength=len(rows))
+            explore = np.flatnonzero((n_rec < n_act) & (u > best + self.config.tie_tolerance))
+            if explore.size:
+                recorded = np.zeros((len(rows), n_act), dtype=bool)
+                recorded[owner, self._sa_action.data[pairs]] = True
+                pick = rng.random((len(explore), n_act))
+                pick[recorded[explore]] = -1.0
+                actions[rows[explore]] = self._actions.keys[np.argmax(pick, axis=1)]
         return actions, found
+
+    def has_pairs(self, keys: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Whether each ``(φ(s), a)`` is a recorded pair of the graph, bool ``(B,)``."""
+        k = _as_int64("keys", keys)
+        a = _as_int64("actions", actions)
+        if a.shape != k.shape:
+            raise ValueError(f"actions: expected shape {k.shape} (as keys), got {a.shape}")
+        v = self._vertices.lookup(k)
+        aid = self._actions.lookup(a)
+        codes = (np.maximum(v, 0) << 32) | np.maximum(aid, 0)
+        out: np.ndarray = (v >= 0) & (aid >= 0) & (self._pairs.lookup(codes) >= 0)
+        return out
 
     # ---------------------------------------------------------------- building
     def add(self, key: int, action: int, reward: float, next_key: int, terminal: bool, *, target: bool = True) -> None:
@@ -1134,6 +1208,7 @@ class TransitionGraph:
             raise OverflowError(f"TransitionGraph: more than {_MAX_ID} vertices")
         self._v_visits.reserve(nv)
         self._v_value.reserve(nv)
+        n_actions_before = self._actions.n
         aid = self._actions.add(a)
 
         n_pairs_before = self._pairs.n
@@ -1173,7 +1248,10 @@ class TransitionGraph:
             np.add.at(self._sa_tcount.data, sa[is_target], 1)
         np.add.at(self._v_visits.data, dst, 1)
         self._n_transitions += n
-        if self._pairs.n > n_pairs_before:
+        if self.config.untried_value is not None and n_actions_before and self._actions.n > n_actions_before:
+            # A new action is untried at every other vertex: every V may rise to the prior.
+            self._refresh_values(np.arange(self.n_vertices, dtype=np.int64))
+        elif self._pairs.n > n_pairs_before:
             self._refresh_values(np.unique(self._sa_vertex.data[n_pairs_before : self._pairs.n]))
 
     # ---------------------------------------------------------------- eq. 6–8 on the stored graph
@@ -1210,8 +1288,22 @@ class TransitionGraph:
     def _refresh_values(self, vertices: np.ndarray) -> None:
         """Re-establish ``V(s) = max_a Q(s, a)`` at ``vertices`` (unique int64)."""
         owner, pairs = self._vertex_pairs.children(vertices)
-        best = state_values(self._q.data[pairs], owner, len(vertices), self.config.leaf_value)
+        cfg = self.config
+        if cfg.untried_value is None:
+            best = state_values(self._q.data[pairs], owner, len(vertices), cfg.leaf_value)
+        else:
+            best = state_values_untried(
+                self._q.data[pairs], owner, len(vertices), self._actions.n, cfg.untried_value, cfg.leaf_value
+            )
         self._v_value.data[vertices] = best
+
+    def _untried_floor(self, n_recorded: np.ndarray) -> np.ndarray | None:
+        """Per vertex with ``n_recorded`` (> 0) actions: the untried prior where an action is untried, else −inf."""
+        u = self.config.untried_value
+        if u is None:
+            return None
+        out: np.ndarray = np.where(n_recorded < self._actions.n, u, -np.inf)
+        return out
 
     def _backup_pairs(self, pairs: np.ndarray) -> None:
         """One synchronous eq. 8 backup of ``pairs`` (unique int64), then their vertices' ``V``."""
@@ -1294,6 +1386,7 @@ class TransitionGraph:
         m = sp.csr_matrix((cfg.gamma * prob[to_active], (rows[to_active], cols[to_active])), shape=(n_sa, len(active)))
         q = self._q.data[layout]
         values = self._v_value.data[active]  # (n_active,) V of the vertices with actions
+        floor = self._untried_floor(counts[active])  # GraphConfig.untried_value: eq. 8's max over untried ones too
         delta = math.inf
         sweeps = 0
         for sweeps in range(1, max_sweeps + 1):  # noqa: B007 - the count is the return value
@@ -1301,6 +1394,8 @@ class TransitionGraph:
             values = q_new[: block[1]].copy()  # slot 0: every active vertex, in compact order
             for j, idx in enumerate(slot_vertices, start=1):
                 values[idx] = np.maximum(values[idx], q_new[block[j] : block[j + 1]])
+            if floor is not None:
+                values = np.maximum(values, floor)
             delta = float(np.max(np.abs(q_new - q)))
             q = q_new
             if delta <= tol:
@@ -1360,12 +1455,14 @@ class TransitionGraph:
         verts, vinv = np.unique(self._sa_vertex.data[uniq], return_inverse=True)
         vowner, vpairs = self._vertex_pairs.children(verts)
         vbounds = np.searchsorted(vowner, np.arange(len(verts) + 1))
+        floor = self._untried_floor(np.diff(vbounds))
+        floors = np.full(len(verts), -np.inf) if floor is None else floor
         q, values = self._q.data, self._v_value.data
         for j in inv[::-1].tolist():
             lo, hi = bounds[j], bounds[j + 1]
             q[uniq[j]] = float(np.sum(prob[lo:hi] * (reward[lo:hi] + boot[lo:hi] * values[dst[lo:hi]])))
             w = vinv[j]
-            values[verts[w]] = q[vpairs[vbounds[w] : vbounds[w + 1]]].max()
+            values[verts[w]] = max(q[vpairs[vbounds[w] : vbounds[w + 1]]].max(), floors[w])
 
     # ---------------------------------------------------------------- construction from data
     @classmethod

@@ -20,7 +20,7 @@ from shiftrl.classifiers import ClassifierConfig, DomainClassifier
 from shiftrl.corrections import CorrectionConfig, correct_delta_reward, relative_eta, source_filter_mask
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
-from shiftrl.evaluation import evaluate
+from shiftrl.evaluation import evaluate, longest_run, per_thousand
 from shiftrl.graph import ActionEmbedding, Embedding, GraphConfig, TransitionGraph
 from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
 
@@ -400,6 +400,7 @@ class _RunLog:
         self.iterations: list[dict[str, Any]] = []
         self.interactions = 0
         self.collisions_total = 0
+        self.longest_run = 0
         self.pending: dict[str, Any] = {}
         self.classifier: dict[str, float] = {}
         self.learner: dict[str, float] = {}
@@ -408,12 +409,23 @@ class _RunLog:
         self.graph_eta: float | None = None
 
     def collected(self, new: TransitionDataset, key: str, policy: Any) -> None:
-        hits = int(np.asarray(new.infos[key]).sum()) if key in new.infos else 0
+        flags = np.asarray(new.infos[key], dtype=bool) if key in new.infos else np.zeros(len(new), dtype=bool)
+        hits = int(flags.sum())
         self.interactions += len(new)
         self.collisions_total += hits
-        self.pending = {"collisions": hits}
+        # Safety (issue 14): the rate, and the longest streak of collisions within one episode — a behaviour
+        # policy that bumps into the same wall hundreds of times in a row is what the total alone hides.
+        episodes = new.episode_ids if new.episode_ids is not None else np.zeros(len(new), dtype=np.int64)
+        run = longest_run(flags, episodes)
+        self.longest_run = max(self.longest_run, run)
+        self.pending = {
+            "collisions": hits,
+            "collisions_per_1k_steps": _round(per_thousand(hits, len(new))),
+            "longest_collision_run": run,
+        }
         if isinstance(policy, GraphBehaviourPolicy):
             self.pending["graph_hit_rate"] = _round(policy.hit_rate)
+            self.pending["graph_untried_steps"] = policy.n_untried_steps
         if self.graph_info is not None:
             self.pending["source_kept"] = int(self.graph_info.n_source_kept)
             self.pending["source_total"] = int(self.graph_info.n_source_total)
@@ -441,8 +453,10 @@ class _RunLog:
             "eval_crash_rate": _round(res.crash_rate),
             "collisions": self.pending.get("collisions", 0),
             "collisions_cumulative": self.collisions_total,
+            "collisions_per_1k_steps": self.pending.get("collisions_per_1k_steps", 0.0),
+            "longest_collision_run": self.pending.get("longest_collision_run", 0),
         }
-        row.update({k2: v for k2, v in self.pending.items() if k2 != "collisions"})
+        row.update({k2: v for k2, v in self.pending.items() if k2 not in row})
         row.update({f"classifier_{k2}": _round(v) for k2, v in sorted(self.classifier.items())})
         row.update({f"learner_{k2}": _round(v) for k2, v in sorted(self.learner.items())})
         row.update({k2: _round(v) for k2, v in sorted(self.relabel.items())})
@@ -459,6 +473,11 @@ class _RunLog:
             "final_score": last["eval_return"],
             "final_crash_rate": last["eval_crash_rate"],
             "collisions": self.collisions_total,
+            "collisions_per_1k_steps": _round(per_thousand(self.collisions_total, self.interactions)),
+            "longest_collision_run": self.longest_run,
+            "worst_collisions_per_1k_steps": max(
+                (row.get("collisions_per_1k_steps", 0.0) for row in self.iterations), default=0.0
+            ),
             "target_interactions": self.interactions,
             "iterations": self.iterations,
         }

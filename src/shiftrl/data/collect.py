@@ -3,17 +3,22 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
 
 from shiftrl.data.dataset import TransitionDataset
 
-if TYPE_CHECKING:
-    from shiftrl.envs.pool import EnvPool
-
-__all__ = ["ObservingPolicy", "Policy", "RandomPolicy", "ReseedablePolicy", "collect", "scalar_info_keys"]
+__all__ = [
+    "ObservingPolicy",
+    "ParallelCollector",
+    "Policy",
+    "RandomPolicy",
+    "ReseedablePolicy",
+    "collect",
+    "scalar_info_keys",
+]
 
 
 @runtime_checkable
@@ -47,6 +52,19 @@ class ReseedablePolicy(Policy, Protocol):
     """
 
     def reseed(self, rng: np.random.Generator, /) -> None: ...
+
+
+@runtime_checkable
+class ParallelCollector(Protocol):
+    """Environments that collect with workers of their own, e.g. :class:`~shiftrl.envs.pool.EnvPool`.
+
+    :func:`collect` hands such an environment the whole request. The protocol lives here, not the pool: the pool
+    runs :func:`collect` in its workers, so the data layer must not import it (imports point one way).
+    """
+
+    def collect(
+        self, policy: Policy, n_steps: int, rng: np.random.Generator, info_keys: Sequence[str] | None = None, /
+    ) -> TransitionDataset: ...
 
 
 class RandomPolicy:
@@ -87,7 +105,7 @@ def _seed(rng: np.random.Generator) -> int:
 
 
 def collect(
-    env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | EnvPool,
+    env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | ParallelCollector,
     policy: Policy,
     n_steps: int,
     rng: np.random.Generator,
@@ -104,16 +122,14 @@ def collect(
     episode id (episodes of different sub-environments never share one). If ``policy`` has an ``observe``
     method it is called after every step with the batched transition.
     The budget may cut the last episodes short: those transitions are neither terminated nor truncated.
-    ``env`` may also be an :class:`~shiftrl.envs.pool.EnvPool`: its workers then collect their shares of
-    ``n_steps`` independently, each with a copy of ``policy`` (``progress`` is not shown then).
+    ``env`` may also be a :class:`ParallelCollector` such as :class:`~shiftrl.envs.pool.EnvPool`: its workers
+    then collect their shares of ``n_steps`` independently, each with a copy of ``policy`` (``progress`` is not
+    shown then).
     """
     if n_steps <= 0:
         raise ValueError(f"collect: n_steps must be positive, got {n_steps}")
-    from shiftrl.envs.pool import EnvPool  # lazy: the pool module imports this one in its workers
-
-    if isinstance(env, EnvPool):
-        data: TransitionDataset = env.collect(policy, n_steps, rng, info_keys)
-        return data
+    if isinstance(env, ParallelCollector):
+        return env.collect(policy, n_steps, rng, info_keys)
     vector = isinstance(env, gym.vector.VectorEnv)
     n_envs = env.num_envs if isinstance(env, gym.vector.VectorEnv) else 1
     if vector:

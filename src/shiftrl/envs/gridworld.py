@@ -18,6 +18,10 @@ Built-in pairs (:func:`builtin_layout`, files in ``layouts/``)::
     disjoint   no path is free in both domains (common-path return −50): reward correction alone cannot
                find the target goal; only new target data can.
     maze       12×12 serpentine: source-only door (33 steps), target-only doors (15), common route (55).
+    comb       21×33: a corridor from S with dead-end teeth above and below (a random walk spends its 500 steps
+               in the teeth), so 10k uniformly random target transitions never reach the target-only opening
+               at the end of the 14th tooth (checked for seeds 0–39, tests/test_gridworld.py); source-only
+               shaft (32 steps, 6.8), target-only opening (44, 5.6), common shaft at the far end (52, 4.8).
 
 The ceilings (:func:`optimal_return`, :func:`common_path_return`) are exact, by breadth-first search.
 """
@@ -42,6 +46,7 @@ __all__ = [
     "ACTION_DELTAS",
     "ACTION_NAMES",
     "BUILTIN_LAYOUTS",
+    "MAX_CELLS",
     "Cell",
     "GridWorld",
     "GridWorldConfig",
@@ -63,6 +68,10 @@ __all__ = [
     "transition_table",
 ]
 
+MAX_CELLS = 4096
+"""Largest H·W a layout may have. The observation is a float32 one-hot of H·W entries and a dataset stores two per
+transition (s and s'): 100k source transitions of a 64×64 grid already take 3.3 GB."""
+
 Cell = tuple[int, int]
 """A grid cell as ``(row, col)``, row 0 at the top."""
 
@@ -76,7 +85,7 @@ ACTION_DELTAS: NDArray[np.int64] = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]], 
 """(4, 2) ``(drow, dcol)`` of each action, in :data:`ACTION_NAMES` order."""
 ACTION_DELTAS.setflags(write=False)
 
-BUILTIN_LAYOUTS: tuple[str, ...] = ("paper", "detour", "disjoint", "maze")
+BUILTIN_LAYOUTS: tuple[str, ...] = ("paper", "detour", "disjoint", "maze", "comb")
 """Names accepted by :func:`builtin_layout` (each a ``(source, target)`` pair of layout files)."""
 
 _DOMAINS = ("source", "target")
@@ -170,6 +179,11 @@ def _parse_rows(rows: tuple[str, ...]) -> tuple[int, int, Cell, Cell]:
                 found[ch].append((r, c))
         if len(row) != width:
             raise ValueError(f"layout: row {r} has {len(row)} cells, expected {width}")
+    if len(rows) * width > MAX_CELLS:
+        raise ValueError(
+            f"layout: {len(rows)}x{width} = {len(rows) * width} cells; the one-hot observation allows at most "
+            f"MAX_CELLS = {MAX_CELLS}"
+        )
     for ch in (START, GOAL):
         cells = found[ch]
         if not cells:
@@ -455,7 +469,7 @@ class GridWorldConfig:
     """Parameters of one gridworld domain (§5.1)."""
 
     layout: str = "paper:target"
-    """Builtin 'NAME:source' / 'NAME:target' (NAME in paper, detour, disjoint, maze) or the layout text itself."""
+    """Builtin 'NAME:source' / 'NAME:target' (NAME in paper, detour, disjoint, maze, comb) or the layout text itself."""
     max_steps: int = 500
     """Episode truncates after this many steps (§5.1: 500)."""
     step_penalty: float = -0.1

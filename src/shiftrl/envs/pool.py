@@ -34,7 +34,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from shiftrl.data.collect import Policy, ReseedablePolicy, collect
+from shiftrl.data.dataset import TransitionDataset
 from shiftrl.envs.vector import _check_copies_args, _make_seeded_env
+from shiftrl.evaluation import EvalResult, evaluate
 
 __all__ = ["EnvPool", "EnvPoolError"]
 
@@ -50,10 +53,6 @@ def _quotas(total: int, n: int) -> np.ndarray:
 
 def _worker(conn: Connection, env_id: str, env_kwargs: dict[str, Any], seed: int) -> None:
     """Worker loop: build the environment once, then serve ``collect`` / ``evaluate`` requests until ``close``."""
-    # Imported here: the worker is a fresh process (forkserver/spawn) and these pull in the data layer.
-    from shiftrl.data.collect import ReseedablePolicy, collect
-    from shiftrl.evaluation import evaluate
-
     env = _make_seeded_env(env_id, env_kwargs, seed)
     try:
         while True:
@@ -198,15 +197,13 @@ class EnvPool:
         return f"worker {i} died (exit code {self._procs[i].exitcode}); close this pool and make a new one"
 
     def collect(
-        self, policy: Any, n_steps: int, rng: np.random.Generator, info_keys: Sequence[str] | None = None
-    ) -> Any:
+        self, policy: Policy, n_steps: int, rng: np.random.Generator, info_keys: Sequence[str] | None = None
+    ) -> TransitionDataset:
         """:func:`shiftrl.data.collect` over the workers: ``n_steps`` transitions, worker by worker in order.
 
         Each worker starts fresh episodes (its first reset is seeded from ``rng``); episode ids are renumbered so
         that episodes of different workers never share one.
         """
-        from shiftrl.data.dataset import TransitionDataset
-
         if n_steps <= 0:
             raise ValueError(f"collect: n_steps must be positive, got {n_steps}")
         keys = None if info_keys is None else tuple(info_keys)
@@ -215,15 +212,13 @@ class EnvPool:
 
     def evaluate(
         self,
-        policy: Any,
+        policy: Policy,
         n_episodes: int,
         rng: np.random.Generator,
         collision_key: str = "collision",
         max_steps: int = 100_000,
-    ) -> Any:
+    ) -> EvalResult:
         """:func:`shiftrl.evaluation.evaluate` over the workers: a fixed quota of episodes each, in worker order."""
-        from shiftrl.evaluation import EvalResult
-
         if n_episodes <= 0:
             raise ValueError(f"evaluate: n_episodes must be positive, got {n_episodes}")
         parts = self._run("evaluate", policy, n_episodes, rng, {"collision_key": collision_key, "max_steps": max_steps})

@@ -37,6 +37,7 @@ from shiftrl.envs.gridworld import (
     common_path_return,
     optimal_return,
     parse_layout,
+    shortest_path,
 )
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
@@ -48,6 +49,7 @@ __all__ = [
     "EXPERIMENT",
     "PAPER_TABLE1",
     "PRESETS",
+    "SAFETY_METRICS",
     "GridworldConfig",
     "final_path",
     "layouts_of",
@@ -74,7 +76,7 @@ class GridworldConfig:
     """One gridworld run: the domains, the data budgets and the Algorithm 2 configuration."""
 
     layouts: str = "paper"
-    """Built-in layout pair (paper, detour, disjoint, maze); ignored when both layout texts are given."""
+    """Built-in layout pair (paper, detour, disjoint, maze, comb); ignored when both layout texts are given."""
     source_layout: str = ""
     """Source layout as text (``#`` obstacle, ``S`` start, ``G`` goal, ``.`` free); empty: use ``layouts``."""
     target_layout: str = ""
@@ -113,16 +115,35 @@ class GridworldConfig:
 
 
 def layouts_of(config: GridworldConfig) -> tuple[Layout, Layout]:
-    """The (source, target) layouts a config describes."""
+    """The (source, target) layouts a config describes; the target's goal must be reachable from its start."""
     if config.source_layout:
-        source, target = parse_layout(config.source_layout), parse_layout(config.target_layout)
+        source, target = (
+            _parse_field(name, text)
+            for name, text in (("source_layout", config.source_layout), ("target_layout", config.target_layout))
+        )
         for attr in ("height", "width", "start", "goal"):
             if getattr(source, attr) != getattr(target, attr):
                 raise ValueError(
                     f"layouts: source and target differ in {attr} ({getattr(source, attr)} vs {getattr(target, attr)})"
                 )
-        return source, target
-    return builtin_layout(config.layouts)
+        field = "target_layout"
+    else:
+        source, target = builtin_layout(config.layouts)
+        field = "layouts"
+    if shortest_path(target) is None:
+        # No optimum to compare with and no way to learn one: every method would score −50 by construction.
+        raise ValueError(
+            f"{field}: the target's goal G at {target.goal} cannot be reached from its start S at {target.start}; "
+            "expected a target layout with a free path from S to G"
+        )
+    return source, target
+
+
+def _parse_field(name: str, text: str) -> Layout:
+    try:
+        return parse_layout(text)
+    except ValueError as exc:
+        raise ValueError(f"{name}: {exc}") from None
 
 
 def _streams(seed: int) -> list[np.random.Generator]:
@@ -265,6 +286,16 @@ PRESETS: dict[str, GridworldConfig] = {
 
 
 # -------------------------------------------------------------------------------------------------- report
+SAFETY_METRICS: tuple[str, ...] = (
+    "final_score",
+    "collisions",
+    "longest_collision_run",
+    "worst_collisions_per_1k_steps",
+)
+"""Record metrics of the gridworld table: Table 1's two, then the safety of collection (issue 14) — the longest
+run of consecutive collisions within one episode and the worst iteration's collisions per 1,000 steps."""
+
+
 def plot_trajectories(records: list[dict[str, Any]], out: Path) -> dict[str, Path]:
     """Figure 1 in spirit: the source map, the target map, and each method's final greedy path on the target map.
 
@@ -335,10 +366,14 @@ def report(out: Path) -> dict[str, Path]:
     is_paper = not config.source_layout and config.layouts == "paper"
     return build_report(
         out,
-        metrics=("final_score", "collisions"),
+        metrics=SAFETY_METRICS,
         reference=PAPER_TABLE1 if is_paper else None,
         extra_rows=ceilings,
-        figures=(CurveFigure(name="curves", x="iteration", ys=("eval_return", "collisions_cumulative")),),
+        figures=(
+            CurveFigure(
+                name="curves", x="iteration", ys=("eval_return", "collisions_cumulative", "collisions_per_1k_steps")
+            ),
+        ),
         extra=(plot_trajectories,),
         title=f"Gridworld ({config.layouts if not config.source_layout else 'custom layouts'})",
     )
