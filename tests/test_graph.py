@@ -20,7 +20,6 @@ from shiftrl.graph import (
     IdentityEmbedding,
     KBinsEmbedding,
     TransitionGraph,
-    _mix64,
     bellman_backup,
     embedding_from_state_dict,
     empirical_dynamics,
@@ -29,6 +28,7 @@ from shiftrl.graph import (
     state_values,
     state_values_untried,
 )
+from shiftrl.graph.embeddings import _mix64
 
 Transition = tuple[int, int, float, int, bool]  # (key, action, reward, next_key, terminal)
 

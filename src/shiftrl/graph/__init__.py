@@ -1,0 +1,80 @@
+"""Transition graph over embedded states and its value iteration (paper §4.2, eq. 5–8, Algorithm 1 l. 5–11).
+
+The graph ``G = (V, E)`` of eq. 5 has one vertex per state key ``φ(s)`` and one edge per distinct
+``(φ(s), a, φ(s'), terminal)``. Each edge keeps its visit count ``N(s, a, s')``, the part ``N_T(s, a, s')`` of it
+that came from the target domain, and the summed environment reward; each vertex keeps ``N(s)`` and the greedy
+value ``V(s) = max_{a seen at s} Q(s, a)``; each state-action pair ``(s, a)`` that the data took keeps ``Q(s, a)``.
+Actions never taken at ``s`` have no entry at all, which is the ``a': β_source(a'|s') > 0`` constraint of eq. 8 —
+as printed they are never chosen and never bootstrapped from; ``GraphConfig.untried_value`` (the default remedy,
+docs/method.md "Safe collection") values them by a stated prior instead.
+
+One file per concept:
+
+* :mod:`shiftrl.graph.equations` — eq. 6–8 as pure functions (hold it beside the paper);
+* :mod:`shiftrl.graph.config` — :class:`GraphConfig`;
+* :mod:`shiftrl.graph.embeddings` — φ for states and actions;
+* :mod:`shiftrl.graph.storage` — the growable numpy columns, key indexes and adjacency lists;
+* :mod:`shiftrl.graph.transition_graph` — :class:`TransitionGraph`, which joins them.
+
+Pure functions, one per equation:
+
+* :func:`empirical_dynamics` — eq. 6, ``p̂(s'|s,a) = N(s,a,s') / Σ_s' N(s,a,s')``;
+* :func:`empirical_dynamics_target_first` — eq. 6 from the target counts alone wherever the target data tried
+  ``(s, a)`` (``GraphConfig.target_overrides_source``);
+* :func:`intrinsic_reward` — eq. 7, ``r_int = √(Σ_s N(s)) / (1 + N(s))``;
+* :func:`bellman_backup` — eq. 8, ``Q(s,a) = Σ_s' p̂ [r̂ + γ · V(s')]`` with no bootstrap through terminal edges;
+* :func:`state_values` — the ``max_{a': β(a'|s') > 0} Q(s', a')`` of eq. 8;
+* :func:`state_values_untried` — that max with untried actions at the prior ``GraphConfig.untried_value``.
+
+:class:`TransitionGraph` stores everything in growable numpy columns (amortised O(1) ``add``, vectorised
+``add_many``) and offers three ways to run eq. 8: :meth:`~TransitionGraph.solve` (full synchronous sweeps as one
+sparse mat-vec each), :meth:`~TransitionGraph.update_sampled` (the experience-replay-style batch of Alg. 1 l. 23)
+and :meth:`~TransitionGraph.update_episode` (one reverse sweep along a finished episode, as EBU does).
+
+The embeddings ``φ`` (:class:`IdentityEmbedding`, :class:`KBinsEmbedding`, :class:`CallableEmbedding`) map
+observation batches to int64 keys; :class:`ActionEmbedding` K-bins continuous actions the same way ("merge
+similar actions and states") and maps a chosen key back to a real action (the mean data action of that bin).
+"""
+
+from shiftrl.graph.config import BinsStrategy, GraphConfig
+from shiftrl.graph.embeddings import (
+    ActionEmbedding,
+    CallableEmbedding,
+    Embedding,
+    IdentityEmbedding,
+    KBinsEmbedding,
+    embedding_from_state_dict,
+    make_action_embedding,
+    make_embedding,
+)
+from shiftrl.graph.equations import (
+    bellman_backup,
+    empirical_dynamics,
+    empirical_dynamics_target_first,
+    intrinsic_reward,
+    state_values,
+    state_values_untried,
+)
+from shiftrl.graph.transition_graph import GraphBuildInfo, SupportsProbTarget, TransitionGraph
+
+__all__ = [
+    "ActionEmbedding",
+    "BinsStrategy",
+    "CallableEmbedding",
+    "Embedding",
+    "GraphBuildInfo",
+    "GraphConfig",
+    "IdentityEmbedding",
+    "KBinsEmbedding",
+    "SupportsProbTarget",
+    "TransitionGraph",
+    "bellman_backup",
+    "embedding_from_state_dict",
+    "empirical_dynamics",
+    "empirical_dynamics_target_first",
+    "intrinsic_reward",
+    "make_action_embedding",
+    "make_embedding",
+    "state_values",
+    "state_values_untried",
+]

@@ -1,0 +1,126 @@
+"""GraphConfig: the hyper-parameters of the transition graph, its value iteration and the safe-collection remedies."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+__all__ = ["BinsStrategy", "GraphConfig"]
+
+BinsStrategy = Literal["uniform", "quantile", "kmeans"]
+"""scikit-learn KBinsDiscretizer strategies."""
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """Hyper-parameters of the transition graph and its value iteration (paper §4.2)."""
+
+    eta: float = 0.5
+    """Threshold η on q_SAS(target|s,a,s'): a source transition enters the graph only if it is strictly above η
+    (Algorithm 1, line 7)."""
+
+    alpha: float = 0.01
+    """Weight α of the count-based intrinsic reward in r̂ = r_env + α·r_int (eq. 7). The paper gives no value;
+    r_int is √(#transitions)/(1+N(s')), i.e. ~150 for a once-visited state among 100k, so α must be small."""
+
+    gamma: float = 0.99
+    """Discount γ of the graph's value iteration (eq. 8); strictly below 1 so cycles converge."""
+
+    target_overrides_source: bool = True
+    """Eq. 6 per (s, a): if the target data holds any transition of (φ(s), a), p̂ uses only the target counts
+    N_T(s,a,s')/N_T(s,a); otherwise all counts (eq. 6 as printed). False: eq. 6 as printed everywhere. Why: the η
+    filter admits source transitions the classifier wrongly believes; where the target has tried (s, a), its own
+    outcome is the evidence."""
+
+    self_loop_bonus: bool = False
+    """Pay eq. 7's count bonus also on edges with φ(s') = φ(s) (True: eq. 7 as printed). False (the default): a
+    transition that stays where it is — a collision that changes nothing — earns no novelty. Why: value iteration
+    turns the bonus of a rarely visited state s into ≈ α·r_int(s)/(1 − γ) for an action that loops at s
+    (bumping into a wall), so the greedy graph policy repeats the bump until the count catches up (gridworld paper
+    preset, ours: 54.2 → 32.4 collisions, same score; highway quick: within seed noise — docs/results*.md)."""
+
+    leaf_value: float = 0.0
+    """V(s') bootstrapped from a non-terminal edge into a vertex with no recorded action (a state the data reached
+    but never left): 0 is the paper's Q initialisation; a positive value makes the frontier optimistic."""
+
+    untried_value: float | None = 0.0
+    """Q of an action that the graph knows (recorded at some vertex) but that was never taken at this vertex: an
+    edge to an unknown outcome, with this stated prior as its value, entering eq. 8's max and the greedy choice
+    (ties go to recorded actions). None: eq. 8 as printed (max over recorded actions only; an untried action is
+    never chosen). Why: when the only recorded action at a state bumps into a wall, eq. 8 as printed repeats it
+    until the episode ends (maze seed 1: 3,045 collisions at one cell); with a prior, the graph tries another
+    action once every recorded one is worth less, and each untried (s, a) can be tried at most once before it is
+    recorded. The default 0 is the paper's initial Q and the leaf_value default: an unknown outcome is valued
+    like a state the data never left."""
+
+    sampled_batch_size: int = 64
+    """(s, a) pairs drawn uniformly (with replacement) for the per-step sampled update (Algorithm 1, line 23)."""
+
+    solve_tol: float = 1e-6
+    """Full value iteration stops once a sweep changes no Q(s, a) by more than this (sup norm); with 0 it stops
+    only at an exact fixed point or after solve_max_sweeps."""
+
+    solve_max_sweeps: int = 10_000
+    """Upper bound on synchronous full sweeps per solve() (Algorithm 1, line 11)."""
+
+    tie_tolerance: float = 1e-9
+    """Q values within this of the best at a state count as tied; ties are broken uniformly by the seeded rng."""
+
+    embedding: Literal["kbins", "identity"] = "kbins"
+    """State embedding φ built by make_embedding: K-bins discretisation (continuous observations) or identity
+    keys (integer-valued / one-hot observations)."""
+
+    n_bins: int = 10
+    """K of the K-bins state embedding: bins per observation feature."""
+
+    bins_strategy: BinsStrategy = "quantile"
+    """scikit-learn KBinsDiscretizer strategy of the state embedding."""
+
+    bins_features: tuple[int, ...] | None = None
+    """Indices of the flattened observation features the state embedding bins; None bins every feature."""
+
+    action_n_bins: int = 5
+    """Bins per action dimension of the continuous-action embedding (Box action spaces only)."""
+
+    action_bins_strategy: BinsStrategy = "uniform"
+    """KBinsDiscretizer strategy of the continuous-action embedding."""
+
+    random_state: int = 0
+    """Seed of the K-bins fits (quantile subsampling, k-means initialisation)."""
+
+    def __post_init__(self) -> None:
+        checks: list[tuple[str, bool, str]] = [
+            ("eta", 0.0 <= self.eta < 1.0, "a probability in [0, 1)"),
+            ("alpha", math.isfinite(self.alpha) and self.alpha >= 0.0, "a finite value >= 0"),
+            ("gamma", 0.0 <= self.gamma < 1.0, "a discount in [0, 1)"),
+            ("target_overrides_source", isinstance(self.target_overrides_source, bool), "a bool"),
+            ("self_loop_bonus", isinstance(self.self_loop_bonus, bool), "a bool"),
+            ("leaf_value", math.isfinite(self.leaf_value), "a finite value"),
+            (
+                "untried_value",
+                self.untried_value is None
+                or (not isinstance(self.untried_value, bool) and math.isfinite(self.untried_value)),
+                "None or a finite value",
+            ),
+            ("sampled_batch_size", self.sampled_batch_size >= 1, "an integer >= 1"),
+            ("solve_tol", math.isfinite(self.solve_tol) and self.solve_tol >= 0.0, "a finite value >= 0"),
+            ("solve_max_sweeps", self.solve_max_sweeps >= 1, "an integer >= 1"),
+            ("tie_tolerance", math.isfinite(self.tie_tolerance) and self.tie_tolerance >= 0.0, "a value >= 0"),
+            ("embedding", self.embedding in ("kbins", "identity"), "'kbins' or 'identity'"),
+            ("n_bins", self.n_bins >= 2, "an integer >= 2"),
+            ("bins_strategy", self.bins_strategy in ("uniform", "quantile", "kmeans"), "a KBins strategy"),
+            ("action_n_bins", self.action_n_bins >= 2, "an integer >= 2"),
+            ("action_bins_strategy", self.action_bins_strategy in ("uniform", "quantile", "kmeans"), "a strategy"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(f"GraphConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
+        if self.bins_features is not None:
+            if len(self.bins_features) == 0 or any(i < 0 for i in self.bins_features):
+                raise ValueError(
+                    f"GraphConfig.bins_features: expected None or non-empty non-negative indices, "
+                    f"got {self.bins_features!r}"
+                )
+            if len(set(self.bins_features)) != len(self.bins_features):
+                raise ValueError(f"GraphConfig.bins_features: indices repeat in {self.bins_features!r}")

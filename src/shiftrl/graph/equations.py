@@ -1,0 +1,182 @@
+"""Eq. 6–8 of the paper as pure functions on flat arrays — the file to hold beside §4.2.
+
+* :func:`empirical_dynamics` — eq. 6, ``p̂(s'|s,a) = N(s,a,s') / Σ_s' N(s,a,s')``;
+* :func:`empirical_dynamics_target_first` — eq. 6 from the target counts alone wherever the target data tried
+  ``(s, a)`` (``GraphConfig.target_overrides_source``, a departure);
+* :func:`intrinsic_reward` — eq. 7, ``r_int = √(Σ_s N(s)) / (1 + N(s))``;
+* :func:`bellman_backup` — eq. 8, ``Q(s,a) = Σ_s' p̂ [r̂ + γ · V(s')]`` with no bootstrap through terminal edges;
+* :func:`state_values` — the ``max_{a': β(a'|s') > 0} Q(s', a')`` of eq. 8, as printed;
+* :func:`state_values_untried` — that max with untried actions valued by a stated prior
+  (``GraphConfig.untried_value``, the remedy of docs/method.md "Safe collection").
+
+Arrays are indexed by dense ids: ``edge_sa`` maps an edge to its state-action pair, ``sa_vertex`` a pair to its
+vertex. :class:`shiftrl.graph.TransitionGraph` keeps those arrays and calls these functions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "bellman_backup",
+    "empirical_dynamics",
+    "empirical_dynamics_target_first",
+    "intrinsic_reward",
+    "state_values",
+    "state_values_untried",
+]
+
+
+def empirical_dynamics(edge_counts: np.ndarray, edge_sa: np.ndarray, n_sa: int) -> np.ndarray:
+    """Eq. 6: ``p̂(s'|s,a) = N(s,a,s') / Σ_s' N(s,a,s')`` for every edge.
+
+    Args:
+        edge_counts: ``(E,)`` visit counts ``N(s, a, s')`` (positive).
+        edge_sa: ``(E,)`` index in ``[0, n_sa)`` of each edge's state-action pair.
+        n_sa: number of state-action pairs.
+
+    Returns:
+        ``(E,)`` float64 probabilities; those of one pair sum to 1.
+    """
+    counts = np.asarray(edge_counts, dtype=np.float64)
+    totals = np.bincount(edge_sa, weights=counts, minlength=n_sa)  # (n_sa,) Σ_s' N(s,a,s')
+    out: np.ndarray = counts / totals[edge_sa]
+    return out
+
+
+def empirical_dynamics_target_first(
+    edge_counts: np.ndarray, edge_target_counts: np.ndarray, edge_sa: np.ndarray, n_sa: int
+) -> np.ndarray:
+    """Eq. 6 with the target's evidence first: per pair, ``N_T(s,a,s') / N_T(s,a)`` if ``N_T(s,a) > 0``, else eq. 6.
+
+    ``N_T`` counts the target-domain transitions of each edge. A pair the target data never tried keeps eq. 6 as
+    printed over all (η-filtered source) counts; a pair it has tried uses only its own outcomes, so an edge seen
+    only in the source data (e.g. through a door closed in the target) gets probability 0 there.
+
+    Args:
+        edge_counts: ``(E,)`` visit counts ``N(s, a, s')`` (positive), source and target together.
+        edge_target_counts: ``(E,)`` target-domain part ``N_T(s, a, s')`` of each count (``0 <= N_T <= N``).
+        edge_sa: ``(E,)`` index in ``[0, n_sa)`` of each edge's state-action pair.
+        n_sa: number of state-action pairs.
+
+    Returns:
+        ``(E,)`` float64 probabilities; those of one pair sum to 1.
+    """
+    counts = np.asarray(edge_counts, dtype=np.float64)
+    target = np.asarray(edge_target_counts, dtype=np.float64)
+    totals = np.bincount(edge_sa, weights=counts, minlength=n_sa)  # (n_sa,) N(s, a)
+    target_totals = np.bincount(edge_sa, weights=target, minlength=n_sa)  # (n_sa,) N_T(s, a)
+    return _target_first_ratio(counts, target, totals[edge_sa], target_totals[edge_sa])
+
+
+def _target_first_ratio(
+    counts: np.ndarray, target_counts: np.ndarray, pair_totals: np.ndarray, pair_target_totals: np.ndarray
+) -> np.ndarray:
+    """Per edge (all ``(E,)``, pair totals gathered per edge): ``N_T/N_T(s,a)`` where ``N_T(s,a) > 0``, else ``N/N(s,a)``."""
+    use_target = pair_target_totals > 0
+    # Select numerator and denominator before dividing: no 0/0 for pairs without target counts.
+    out: np.ndarray = np.where(use_target, target_counts, counts) / np.where(
+        use_target, pair_target_totals, pair_totals
+    )
+    return out
+
+
+def intrinsic_reward(visit_counts: np.ndarray, total_visits: float | None = None) -> np.ndarray:
+    """Eq. 7's count bonus ``r_int(s) = √(Σ_s N(s)) / (1 + N(s))`` for each state.
+
+    Args:
+        visit_counts: ``(V,)`` counts ``N(s)``.
+        total_visits: ``Σ_s N(s)`` over the whole graph, for when ``visit_counts`` is a subset; defaults to
+            ``visit_counts.sum()``.
+
+    Returns:
+        ``(V,)`` float64 bonuses.
+    """
+    counts = np.asarray(visit_counts, dtype=np.float64)
+    total = float(counts.sum()) if total_visits is None else float(total_visits)
+    out: np.ndarray = math.sqrt(total) / (1.0 + counts)
+    return out
+
+
+def bellman_backup(
+    next_values: np.ndarray,
+    edge_sa: np.ndarray,
+    edge_dst: np.ndarray,
+    edge_prob: np.ndarray,
+    edge_reward: np.ndarray,
+    edge_terminal: np.ndarray,
+    gamma: float,
+    n_sa: int,
+) -> np.ndarray:
+    """Eq. 8: ``Q(s,a) = Σ_s' p̂(s'|s,a) [r̂(s,a,s') + γ · (1 − terminal) · V(s')]``, all pairs at once.
+
+    Args:
+        next_values: ``(V,)`` ``V(s') = max_{a' seen at s'} Q(s', a')`` (see :func:`state_values`).
+        edge_sa: ``(E,)`` pair index in ``[0, n_sa)`` of each edge.
+        edge_dst: ``(E,)`` vertex index of each edge's next state.
+        edge_prob: ``(E,)`` ``p̂`` of eq. 6.
+        edge_reward: ``(E,)`` ``r̂`` of eq. 7.
+        edge_terminal: ``(E,)`` bool; a terminal edge does not bootstrap.
+        gamma: discount γ.
+        n_sa: number of pairs (a pair with no edge gets 0).
+
+    Returns:
+        ``(n_sa,)`` float64 backed-up ``Q``.
+    """
+    bootstrap = np.where(edge_terminal, 0.0, next_values[edge_dst])  # (E,)
+    target = edge_reward + gamma * bootstrap
+    out: np.ndarray = np.bincount(edge_sa, weights=edge_prob * target, minlength=n_sa)
+    return out
+
+
+def state_values(q: np.ndarray, sa_vertex: np.ndarray, n_vertices: int, leaf_value: float = 0.0) -> np.ndarray:
+    """``V(s) = max_{a: β(a|s) > 0} Q(s, a)``: the max of eq. 8 over the actions recorded at each vertex.
+
+    Args:
+        q: ``(n_sa,)`` ``Q`` of each recorded pair.
+        sa_vertex: ``(n_sa,)`` vertex index of each pair.
+        n_vertices: number of vertices.
+        leaf_value: value of a vertex with no recorded action.
+
+    Returns:
+        ``(n_vertices,)`` float64 values.
+    """
+    best = np.full(n_vertices, -np.inf)
+    np.maximum.at(best, sa_vertex, q)
+    has_action = np.bincount(sa_vertex, minlength=n_vertices) > 0
+    out: np.ndarray = np.where(has_action, best, leaf_value)
+    return out
+
+
+def state_values_untried(
+    q: np.ndarray,
+    sa_vertex: np.ndarray,
+    n_vertices: int,
+    n_actions: int,
+    untried_value: float,
+    leaf_value: float = 0.0,
+) -> np.ndarray:
+    """Eq. 8's max with untried actions as edges to an unknown outcome worth ``untried_value`` (the remedy).
+
+    ``V(s) = max(max_{a recorded at s} Q(s, a), u)`` at a vertex with fewer than ``n_actions`` recorded actions,
+    :func:`state_values` elsewhere; a vertex with no recorded action keeps ``leaf_value`` (the learned policy acts
+    there, Algorithm 1 line 19).
+
+    Args:
+        q: ``(n_sa,)`` ``Q`` of each recorded pair.
+        sa_vertex: ``(n_sa,)`` vertex index of each pair (a vertex's pairs have distinct actions).
+        n_vertices: number of vertices.
+        n_actions: size of the action vocabulary (actions recorded anywhere in the graph).
+        untried_value: ``u``, the prior Q of an untried action.
+        leaf_value: value of a vertex with no recorded action.
+
+    Returns:
+        ``(n_vertices,)`` float64 values.
+    """
+    values = state_values(q, sa_vertex, n_vertices, leaf_value)
+    n_recorded = np.bincount(sa_vertex, minlength=n_vertices)
+    has_untried = (n_recorded > 0) & (n_recorded < n_actions)
+    out: np.ndarray = np.where(has_untried, np.maximum(values, untried_value), values)
+    return out
