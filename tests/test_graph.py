@@ -244,9 +244,9 @@ def test_untried_action_prior_enters_eq8_and_the_greedy_choice() -> None:
     np.testing.assert_allclose(g.values(np.array([0, 1, 2])), [-0.5, 10.0, 0.0])
     reference = reference_q(TRAP, 0.9, 0.0, 0.0, 300, untried=-0.5)
     assert g.q_values(0) == {0: pytest.approx(reference[(0, 0)])}
-    actions, found = g.greedy_actions(np.array([0, 0, 1]), np.random.default_rng(0))
-    np.testing.assert_array_equal(found, [True, True, True])
-    np.testing.assert_array_equal(actions, [1, 1, 1])  # the untried a1 at s0; s1's recorded a1
+    actions, found = g.greedy_actions(np.array([0, 0, 1, 2]), np.random.default_rng(0))
+    np.testing.assert_array_equal(found, [True, True, True, False])  # s2 has no recorded action: the learner's
+    np.testing.assert_array_equal(actions, [1, 1, 1, 0])  # the untried a1 at s0; s1's recorded a1
     np.testing.assert_array_equal(g.has_pairs(np.array([0, 0, 1, 7]), np.array([0, 1, 1, 0])), [1, 0, 1, 0])
     # A prior no better than the recorded action (tie included) keeps the recorded one.
     tie = build(TRAP, GraphConfig(alpha=0.0, gamma=0.9, untried_value=-1.0, solve_tol=1e-13))

@@ -251,7 +251,8 @@ class TransitionGraph:
             # an untried one, try one of those, uniformly (ties with a recorded action keep the recorded one).
             n_act = self._actions.n
             n_rec = np.bincount(owner, minlength=len(rows))
-            explore = np.flatnonzero((n_rec < n_act) & (u > best + self.config.tie_tolerance))
+            # Rows whose vertex has no recorded action stay with the learned policy (found is False there).
+            explore = np.flatnonzero((n_rec > 0) & (n_rec < n_act) & (u > best + self.config.tie_tolerance))
             if explore.size:
                 recorded = np.zeros((len(rows), n_act), dtype=bool)
                 recorded[owner, self._sa_action.data[pairs]] = True
