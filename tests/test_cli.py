@@ -131,18 +131,24 @@ def test_gridworld_smoke_sweep_resume_and_report(tmp_path: Path) -> None:
             "target_interactions",
             "optimal_score",
             "iterations",
+            "longest_collision_run",
+            "collisions_per_1k_steps",
+            "worst_collisions_per_1k_steps",
         ):
             assert key in rec
         assert rec["optimal_score"] == pytest.approx(8.3)
         assert [it["iteration"] for it in rec["iterations"]] == [0, 1, 2]
         for it in rec["iterations"]:
-            assert {"iteration", "target_interactions", "eval_return", "collisions"} <= set(it)
+            assert {"iteration", "target_interactions", "eval_return", "collisions", "longest_collision_run"} <= set(it)
+            assert it["collisions_per_1k_steps"] == pytest.approx(10.0 * it["collisions"] if it["iteration"] else 0.0)
+        assert rec["longest_collision_run"] == max(it["longest_collision_run"] for it in rec["iterations"])
     assert records[0]["target_interactions"] == 0  # source collects nothing
     assert records[1]["target_interactions"] == 200 and records[2]["target_interactions"] == 200
     for name in ("table.md", "curves.png", "curves.csv", "trajectories.png", "config.json", "timings.json"):
         assert (out / name).is_file(), name
     table = (out / "table.md").read_text()
     assert "BFS target optimum" in table and "| darc |" in table
+    assert "longest_collision_run (mean" in table and "worst_collisions_per_1k_steps (mean" in table
     before = {p.name: p.read_bytes() for p in (out / "runs").iterdir()}
 
     # Rerun: nothing is recomputed, the results are byte-identical.

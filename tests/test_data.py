@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shiftrl.data import RandomPolicy, TransitionDataset, collect
-from shiftrl.evaluation import evaluate
+from shiftrl.evaluation import evaluate, longest_run, per_thousand
 
 
 def make(n: int = 6, obs_dim: int = 3, seed: int = 0, **over: object) -> TransitionDataset:
@@ -215,3 +215,33 @@ def test_evaluate_counts_full_episodes() -> None:
     )
     res2 = evaluate(venv, lambda o: np.zeros(len(o), np.int64), 5, np.random.default_rng(0))
     assert len(res2.returns) == 5
+
+
+# ---------------------------------------------------------------------------------------------- safety metrics
+def test_longest_run_by_hand() -> None:
+    flags = np.array([1, 1, 0, 1, 1, 1, 1, 0, 1], dtype=bool)
+    episodes = np.array([0, 0, 0, 0, 1, 1, 1, 1, 2])
+    # Runs: 2 (episode 0), 1 (episode 0, cut by the episode change), 3 (episode 1), 1 (episode 2).
+    assert longest_run(flags, episodes) == 3
+    assert longest_run(flags, np.zeros(9, dtype=np.int64)) == 4  # one episode: indices 3-6 join
+    assert longest_run(np.zeros(4, dtype=bool), np.arange(4)) == 0
+    assert longest_run(np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64)) == 0
+    with pytest.raises(ValueError, match="one shape"):
+        longest_run(flags, episodes[:3])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.booleans(), st.integers(0, 3)), max_size=40))
+def test_longest_run_equals_a_plain_loop(rows: list[tuple[bool, int]]) -> None:
+    episodes = np.cumsum([e for _, e in rows]) if rows else np.zeros(0, dtype=np.int64)  # contiguous episode ids
+    best = run = 0
+    for i, (flag, _) in enumerate(rows):
+        run = (run + 1 if i and episodes[i] == episodes[i - 1] else 1) if flag else 0
+        best = max(best, run)
+    assert longest_run(np.array([f for f, _ in rows], dtype=bool), episodes) == best
+
+
+def test_per_thousand() -> None:
+    assert per_thousand(3, 1500) == 2.0 and per_thousand(0, 0) == 0.0
+    with pytest.raises(ValueError, match="count >= 0"):
+        per_thousand(-1, 10)
