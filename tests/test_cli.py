@@ -203,3 +203,16 @@ def test_rerun_checks_a_record_byte_for_byte(tmp_path: Path) -> None:
     assert code == 1 and "first differing key: 'final_score'" in err
     code, _, err = invoke("rerun", str(tmp_path / "missing.json"))
     assert code == 2 and err.strip().endswith("no such run file")
+
+
+def test_record_mismatch_allows_added_metrics_only() -> None:
+    from shiftrl.experiments.sweeps import record_mismatch
+
+    stored = {"final_score": 8.3, "iterations": [{"eval_return": 1.0}, {"eval_return": 2.0}]}
+    grown = {"final_score": 8.3, "new": 1, "iterations": [{"eval_return": 1.0, "x": 0}, {"eval_return": 2.0, "x": 1}]}
+    assert record_mismatch(stored, stored) == (None, [])
+    assert record_mismatch(stored, grown) == (None, ["iterations.*.x", "new"])
+    changed = {**grown, "iterations": [{"eval_return": 1.0}, {"eval_return": 2.5}]}
+    assert record_mismatch(stored, changed)[0] == "iterations.1.eval_return"
+    assert record_mismatch(stored, {"iterations": stored["iterations"]})[0] == "final_score"
+    assert record_mismatch(stored, {**stored, "iterations": stored["iterations"][:1]})[0] == "iterations"

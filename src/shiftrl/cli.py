@@ -510,12 +510,19 @@ def rerun(
         from shiftrl.experiments.sweeps import rerun as rerun_one
 
         stored, fresh = rerun_one(run_file)
-        same = json.dumps(stored, sort_keys=True) == json.dumps(fresh, sort_keys=True)
-        if same:
+        if json.dumps(stored, sort_keys=True) == json.dumps(fresh, sort_keys=True):
             typer.echo(f"{run_file.name}: identical record (final_score={fresh.get('final_score')})")
             return
-        diff = next((k for k in sorted(set(stored) | set(fresh)) if stored.get(k) != fresh.get(k)), "?")
-        typer.echo(f"{run_file.name}: records differ (first differing key: {diff!r})", err=True)
+        from shiftrl.experiments.sweeps import record_mismatch
+
+        where, added = record_mismatch(stored, fresh)
+        if where is None:  # today's code records more metrics; every stored value is reproduced exactly
+            typer.echo(
+                f"{run_file.name}: every stored value reproduced exactly (final_score={fresh.get('final_score')}); "
+                f"today's record adds {', '.join(added)}"
+            )
+            return
+        typer.echo(f"{run_file.name}: records differ (first differing key: {where!r})", err=True)
         raise typer.Exit(1)
 
     _run_guarded(go)

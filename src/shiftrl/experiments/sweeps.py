@@ -11,7 +11,15 @@ from typing import Any
 from shiftrl.config import resolve, to_dict
 from shiftrl.experiments.runner import RunSpec, run_sweep
 
-__all__ = ["Experiment", "presets_of", "rebuild_report", "register_experiment", "rerun", "run_experiment"]
+__all__ = [
+    "Experiment",
+    "presets_of",
+    "rebuild_report",
+    "record_mismatch",
+    "register_experiment",
+    "rerun",
+    "run_experiment",
+]
 
 
 @dataclass(frozen=True)
@@ -163,3 +171,33 @@ def rerun(run_file: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     if not result["ok"]:
         raise RuntimeError(f"{run_file}: the rerun failed: {result['error']}")
     return dict(payload["record"]), dict(result["record"])
+
+
+def record_mismatch(stored: Any, fresh: Any, path: str = "") -> tuple[str | None, list[str]]:
+    """Compare a stored record with a fresh one: ``(first differing key path or None, keys only the fresh has)``.
+
+    Every value of ``stored`` must be equal in ``fresh`` (recursively, lists element by element); keys that only
+    ``fresh`` has — metrics added to the record since the stored one was written — are listed, not a mismatch.
+    """
+    if isinstance(stored, dict) and isinstance(fresh, dict):
+        added = [f"{path}{k}" for k in fresh if k not in stored]
+        for key, value in stored.items():
+            if key not in fresh:
+                return f"{path}{key}", added
+            where, more = record_mismatch(value, fresh[key], f"{path}{key}.")
+            added += more
+            if where is not None:
+                return where, added
+        return None, sorted(set(added))
+    if isinstance(stored, list) and isinstance(fresh, list):
+        if len(stored) != len(fresh):
+            return path.rstrip(".") or "(length)", []
+        added = []
+        for i, (a, b) in enumerate(zip(stored, fresh, strict=True)):
+            where, more = record_mismatch(a, b, f"{path}{i}.")
+            added += [m.replace(f"{path}{i}.", f"{path}*.", 1) for m in more]
+            if where is not None:
+                return where, sorted(set(added))
+        return None, sorted(set(added))
+    same = json.dumps(stored) == json.dumps(fresh)
+    return (None if same else path.rstrip(".") or "(value)"), []

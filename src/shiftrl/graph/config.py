@@ -33,9 +33,10 @@ class GraphConfig:
     filter admits source transitions the classifier wrongly believes; where the target has tried (s, a), its own
     outcome is the evidence."""
 
-    self_loop_bonus: bool = False
-    """Pay eq. 7's count bonus also on edges with φ(s') = φ(s) (True: eq. 7 as printed). False (the default): a
-    transition that stays where it is — a collision that changes nothing — earns no novelty. Why: value iteration
+    self_loop_bonus: bool = True
+    """Pay eq. 7's count bonus also on edges with φ(s') = φ(s) (True, the default: eq. 7 as printed). False: a
+    transition that stays where it is — a collision that changes nothing — earns no novelty (issue 14's remedy;
+    it becomes the default once the sweep over every shipped layout supports it). Why: value iteration
     turns the bonus of a rarely visited state s into ≈ α·r_int(s)/(1 − γ) for an action that loops at s
     (bumping into a wall), so the greedy graph policy repeats the bump until the count catches up (gridworld paper
     preset, ours: 54.2 → 32.4 collisions, same score; highway quick: within seed noise — docs/results*.md)."""
@@ -44,15 +45,15 @@ class GraphConfig:
     """V(s') bootstrapped from a non-terminal edge into a vertex with no recorded action (a state the data reached
     but never left): 0 is the paper's Q initialisation; a positive value makes the frontier optimistic."""
 
-    untried_value: float | None = 0.0
+    untried_value: float | None = None
     """Q of an action that the graph knows (recorded at some vertex) but that was never taken at this vertex: an
     edge to an unknown outcome, with this stated prior as its value, entering eq. 8's max and the greedy choice
-    (ties go to recorded actions). None: eq. 8 as printed (max over recorded actions only; an untried action is
-    never chosen). Why: when the only recorded action at a state bumps into a wall, eq. 8 as printed repeats it
+    (ties go to recorded actions). None (the default): eq. 8 as printed (max over recorded actions only; an
+    untried action is never chosen) — until the sweep over every shipped layout supports the remedy (0.0). Why: when the only recorded action at a state bumps into a wall, eq. 8 as printed repeats it
     until the episode ends (maze seed 1: 3,045 collisions at one cell); with a prior, the graph tries another
     action once every recorded one is worth less, and each untried (s, a) can be tried at most once before it is
-    recorded. The default 0 is the paper's initial Q and the leaf_value default: an unknown outcome is valued
-    like a state the data never left."""
+    recorded. 0 is the paper's initial Q and the leaf_value default: an unknown outcome is valued like a state the
+    data never left."""
 
     sampled_batch_size: int = 64
     """(s, a) pairs drawn uniformly (with replacement) for the per-step sampled update (Algorithm 1, line 23)."""
