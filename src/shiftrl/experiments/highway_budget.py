@@ -25,10 +25,9 @@ from typing import Any
 import numpy as np
 
 from shiftrl._io import atomic_write_bytes, atomic_write_text
-from shiftrl.config import resolve, to_dict
 from shiftrl.experiments.highway import PRESETS, HighwayConfig, run_highway
-from shiftrl.experiments.runner import RunSpec, run_sweep
-from shiftrl.experiments.sweeps import Experiment
+from shiftrl.experiments.runner import RunSpec
+from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.transfer import METHODS
 
 __all__ = ["EXPERIMENT", "budget_specs", "check_budgets", "report", "sweep"]
@@ -61,42 +60,18 @@ def budget_specs(
     return specs
 
 
-def sweep(
-    *,
-    preset: str,
-    budgets: Sequence[int],
-    methods: Sequence[str],
-    seeds: Sequence[int],
-    out: Path,
-    backend: str = "local",
-    address: str | None = None,
-    workers: int | None = None,
-    overrides: Sequence[str] = (),
-    config_file: Path | None = None,
-    quiet: bool = False,
-) -> list[dict[str, Any]]:
-    """``shiftrl highway --budgets …``: every budget × method × seed into ``out``, then :func:`report`."""
-    if preset not in PRESETS:
-        raise ValueError(f"--preset: unknown preset {preset!r} (valid: {', '.join(PRESETS)})")
-    config = resolve(PRESETS[preset], file=config_file, overrides=overrides)
-    specs = budget_specs(config, budgets, methods, seeds)
-    sweep_config = {
-        "experiment": EXPERIMENT.name,
-        "preset": preset,
-        "budgets": check_budgets(budgets),
-        "methods": list(methods),
-        "seeds": list(seeds),
-        "overrides": list(overrides),
-        "config": to_dict(config),
-    }
-    records = run_sweep(
-        run_highway, specs, out, backend=backend, address=address, workers=workers, sweep_config=sweep_config,
-        quiet=quiet,
-    )  # fmt: skip
-    written = report(out)
-    if not quiet:
-        print(Path(written["table"]).read_text(encoding="utf-8"))
-    return records
+def sweep(*, budgets: Sequence[int], **options: Any) -> list[dict[str, Any]]:
+    """``shiftrl highway --budgets …``: every budget × method × seed into ``out``, then :func:`report`.
+
+    ``options`` are those of :func:`~shiftrl.experiments.sweeps.run_experiment` (preset, methods, seeds, out, …).
+    """
+    sizes = check_budgets(budgets)
+    return run_experiment(
+        EXPERIMENT,
+        expand=lambda config, methods, seeds: budget_specs(config, sizes, methods, seeds),
+        sweep_extra={"budgets": sizes},
+        **options,
+    )
 
 
 # -------------------------------------------------------------------------------------------------- report

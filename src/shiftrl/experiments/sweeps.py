@@ -77,12 +77,16 @@ def run_experiment(
     quiet: bool = False,
     base: Any = None,
     tensorboard: Path | None = None,
+    expand: Callable[[Any, Sequence[str], Sequence[int]], list[RunSpec]] | None = None,
+    sweep_extra: Mapping[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """Resolve the preset (TOML file, then ``--set`` overrides), run every method × seed, write the report.
 
     The same resolved config — data, budgets, learner, classifier and graph — is used for every method; only
     ``transfer.method`` differs between runs of a sweep. With ``tensorboard``, every run's per-iteration metrics
-    are also written there as TensorBoard scalars, as each run finishes (resumed runs: at the end).
+    are also written there as TensorBoard scalars, as each run finishes (resumed runs: at the end). ``expand``
+    (``expand(config, methods, seeds) -> specs``) replaces the method × seed grid, e.g. by a grid over budgets;
+    ``sweep_extra`` adds its parameters to the sweep config.
     """
     if preset not in exp.presets:
         raise ValueError(f"--preset: unknown preset {preset!r} (valid: {', '.join(exp.presets)})")
@@ -91,10 +95,14 @@ def run_experiment(
 
         tb.check_tensorboard()
     config = resolve(base if base is not None else exp.presets[preset], file=config_file, overrides=overrides)
-    specs = [RunSpec(config=config.with_method(m), seed=s) for m in methods for s in seeds]
+    if expand is not None:
+        specs = expand(config, methods, seeds)
+    else:
+        specs = [RunSpec(config=config.with_method(m), seed=s) for m in methods for s in seeds]
     sweep_config = {
         "experiment": exp.name,
         "preset": preset,
+        **dict(sweep_extra or {}),
         "methods": list(methods),
         "seeds": list(seeds),
         "overrides": list(overrides),
