@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import io
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from shiftrl._io import atomic_write_bytes
+from shiftrl._io import atomic_path, atomic_write_bytes
 from shiftrl.data.collect import Policy
 from shiftrl.evaluation import EvalResult, evaluate
 
@@ -160,19 +159,10 @@ def write_video(path: str | os.PathLike[str], frames: list[np.ndarray], fps: flo
         # Pillow's GIF writer: duration per frame in milliseconds; loop=0 repeats forever.
         iio.imwrite(buffer, np.stack(frames), extension=".gif", plugin="pillow", duration=1000.0 / fps, loop=0)
         return atomic_write_bytes(target, buffer.getvalue())
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".mp4", dir=target.parent)
-    os.close(fd)
-    try:
+    with atomic_path(target, suffix=".mp4") as tmp:
         # H.264 wants sides divisible by 16: pad instead of letting imageio rescale (and blur) the frames.
         padded: list[Any] = [_pad16(f) for f in frames]
         imageio.mimwrite(tmp, padded, format="FFMPEG", fps=fps, codec="libx264", macro_block_size=1)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return target
 
 

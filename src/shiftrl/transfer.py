@@ -17,7 +17,7 @@ import numpy as np
 
 from shiftrl.behaviour import GraphBehaviourPolicy
 from shiftrl.classifiers import ClassifierConfig, DomainClassifier
-from shiftrl.corrections import CorrectionConfig, correct_delta_reward, relative_eta, source_filter_mask
+from shiftrl.corrections import CorrectionConfig, correct_delta_reward, source_filter_mask
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
 from shiftrl.evaluation import evaluate, longest_run, per_thousand
@@ -329,12 +329,12 @@ def run_transfer(
         with clock("collect"):  # line 5: Algorithm 1 (graph) or the current learned policy
             policy: Policy | None = None
             if spec.collector == "graph":  # Algorithm 1: build the graph from filtered source + all target data
-                eta = _graph_eta(source, classifier, graph_cfg, correction) if spec.graph_filter else None
-                log.graph_eta = eta
+                relative = correction is not None and correction.graph_eta == "relative"
                 graph, log.graph_info = TransitionGraph.from_datasets(
-                    source, target, classifier if spec.graph_filter else None, eta, embedding, action_embedding,
-                    config=graph_cfg,
+                    source, target, classifier if spec.graph_filter else None, None, embedding, action_embedding,
+                    config=graph_cfg, keep_at_least=correction.graph_xi if relative and correction else None,
                 )  # fmt: skip
+                log.graph_eta = log.graph_info.eta if relative else None
                 policy = GraphBehaviourPolicy(
                     graph, None, learner.as_policy(config.collect_deterministic, rng), rng,
                     action_embedding=graph.action_embedding,
@@ -350,19 +350,6 @@ def run_transfer(
             log.learner = learner.fit(training_data(), config.learner_steps_per_iteration, rng)
         log.evaluation(k, learner, eval_env_, rng, clock, on_iteration)
     return TransferResult(log.record(), clock.totals, learner, target, classifier, graph)
-
-
-def _graph_eta(
-    source: TransitionDataset,
-    classifier: DomainClassifier | None,
-    graph: GraphConfig,
-    correction: CorrectionConfig | None,
-) -> float | None:
-    """η of Algorithm 1 line 7: the printed ``graph.eta`` (None), or the relative η of a bounded method."""
-    if correction is None or correction.graph_eta == "absolute" or classifier is None:
-        return None
-    prob = classifier.prob_target(source.observations, source.actions, source.next_observations)
-    return relative_eta(prob, graph.eta, correction.graph_xi)
 
 
 # ------------------------------------------------------------------------------------------ bookkeeping

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 
 from shiftrl._io import atomic_save_npz
+from shiftrl.corrections import relative_eta
 from shiftrl.graph.config import GraphConfig
 from shiftrl.graph.embeddings import (
     ActionEmbedding,
@@ -71,6 +72,8 @@ class GraphBuildInfo:
     """Edges of the built graph."""
     solve_sweeps: int
     """Value-iteration sweeps of the initial solve (0 when not solved)."""
+    eta: float | None = None
+    """The η the filter used (after ``keep_at_least``); None without a classifier."""
 
     @property
     def kept_fraction(self) -> float:
@@ -263,15 +266,19 @@ class TransitionGraph:
 
     def has_pairs(self, keys: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Whether each ``(φ(s), a)`` is a recorded pair of the graph, bool ``(B,)``."""
+        out: np.ndarray = self._lookup_pairs(keys, actions)[2] >= 0
+        return out
+
+    def _lookup_pairs(self, keys: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Checked int64 keys and actions and each pair's id (−1 where ``(φ(s), a)`` is not recorded)."""
         k = _as_int64("keys", keys)
         a = _as_int64("actions", actions)
         if a.shape != k.shape:
             raise ValueError(f"actions: expected shape {k.shape} (as keys), got {a.shape}")
         v = self._vertices.lookup(k)
         aid = self._actions.lookup(a)
-        codes = (np.maximum(v, 0) << 32) | np.maximum(aid, 0)
-        out: np.ndarray = (v >= 0) & (aid >= 0) & (self._pairs.lookup(codes) >= 0)
-        return out
+        sa = np.where((v >= 0) & (aid >= 0), self._pairs.lookup((np.maximum(v, 0) << 32) | np.maximum(aid, 0)), -1)
+        return k, a, sa
 
     # ---------------------------------------------------------------- building
     def add(self, key: int, action: int, reward: float, next_key: int, terminal: bool, *, target: bool = True) -> None:
@@ -457,13 +464,7 @@ class TransitionGraph:
         self._refresh_values(np.unique(self._sa_vertex.data[pairs]))
 
     def _pair_ids(self, keys: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        k = _as_int64("keys", keys)
-        a = _as_int64("actions", actions)
-        if a.shape != k.shape:
-            raise ValueError(f"actions: expected shape {k.shape} (as keys), got {a.shape}")
-        v = self._vertices.lookup(k)
-        aid = self._actions.lookup(a)
-        sa = np.where((v >= 0) & (aid >= 0), self._pairs.lookup((np.maximum(v, 0) << 32) | np.maximum(aid, 0)), -1)
+        k, a, sa = self._lookup_pairs(keys, actions)
         bad = np.flatnonzero(sa < 0)
         if bad.size:
             i = int(bad[0])
@@ -610,6 +611,7 @@ class TransitionGraph:
         action_embedding: ActionEmbedding | None = None,
         config: GraphConfig = GraphConfig(),
         *,
+        keep_at_least: float | None = None,
         fit_embedding: bool = True,
         solve: bool = True,
     ) -> tuple[TransitionGraph, GraphBuildInfo]:
@@ -623,6 +625,8 @@ class TransitionGraph:
             target: target-domain data so far (all of it enters the graph), or None.
             classifier: gives ``q_SAS``; None keeps every source transition (no η filter).
             eta: threshold η (default ``config.eta``).
+            keep_at_least: ξ_g ∈ (0, 1]: lower η to the relative η of :func:`shiftrl.corrections.relative_eta`, so
+                that at least this share of the source transitions passes (None: η as given, Algorithm 1 line 7).
             embedding: φ (default :func:`make_embedding`); fitted here on all source and target observations and
                 next observations unless ``fit_embedding`` is False.
             action_embedding: for Box actions (default :func:`make_action_embedding`); fitted on all actions
@@ -654,6 +658,8 @@ class TransitionGraph:
             if bad.size:
                 i = int(bad[0])
                 raise ValueError(f"classifier.prob_target: value {prob[i]} at index {i} is not a probability")
+            if keep_at_least is not None:
+                eta = relative_eta(prob, eta, keep_at_least)
             keep = prob > eta
         kept = np.flatnonzero(keep)
 
@@ -693,6 +699,7 @@ class TransitionGraph:
             n_vertices=graph.n_vertices,
             n_edges=graph.n_edges,
             solve_sweeps=sweeps,
+            eta=None if classifier is None else eta,
         )
         return graph, info
 
