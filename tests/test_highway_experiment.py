@@ -76,6 +76,18 @@ def test_smoke_sweep_through_cli(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     assert {r["references"]["random_cityway"]["episodes"] for r in records} == {2}
     assert "random policy (city way)" in table and "source SAC policy (city way)" in table
     assert "random policy (city way),eval_return,," in csv
+    assert "longest_collision_run" in table and "worst_collisions_per_1k_steps" in table  # issue 14's safety
+
+    # A sweep written before the safety metrics existed still rebuilds, without those columns.
+    for path in (out / "runs").glob("*.json"):
+        payload = json.loads(path.read_text())
+        payload["record"].pop("longest_collision_run")
+        path.write_text(json.dumps(payload))
+    res = CliRunner().invoke(app, ["report", str(out)])
+    assert res.exit_code == 0, res.output
+    old_table = (out / "table.md").read_text()
+    assert "final_score" in old_table and "longest_collision_run" not in old_table
+    assert "worst_collisions_per_1k_steps" in old_table
 
     # Rerunning with a new output directory trains no SAC again: the source data come from the cache.
     res = CliRunner().invoke(app, [*args[:-3], "--out", str(tmp_path / "out2"), "--methods", "source", "-q"])

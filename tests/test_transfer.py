@@ -154,6 +154,8 @@ def test_config_errors() -> None:
         TransferConfig(steps_per_iteration=0)
     with pytest.raises(ValueError, match=r"learner: unknown learner 'bc' \(valid: awac, iql\)"):
         TransferConfig(learner="bc")
+    with pytest.raises(ValueError, match="interim_eval_episodes: expected None or a positive integer, got 0"):
+        TransferConfig(interim_eval_episodes=0)
 
 
 SMOKE = PRESETS["smoke"]
@@ -177,6 +179,17 @@ def test_run_transfer_library_entry_point() -> None:
     assert all(it["source_kept"] <= it["source_total"] for it in rec["iterations"][1:])
     assert result.learner.act(target.observations[:3]).shape == (3,)
     json.dumps(rec, allow_nan=False)  # JSON-able as it is
+
+
+def test_interim_evaluations_use_fewer_episodes_the_final_one_all() -> None:
+    source = make_source_data(SMOKE, 0)
+    target = make_target_data(SMOKE, 0)
+    config = replace(SMOKE.transfer, method="target", eval_episodes=3, interim_eval_episodes=1)
+    rec = run_transfer(source, GridWorld("paper:target"), target, config, seed=0).record
+    assert [it["eval_episodes"] for it in rec["iterations"]] == [1] * config.iterations + [3]
+    # Without the field the rows stay as they were (no eval_episodes key: old records rerun byte-identically).
+    plain = run_transfer(source, GridWorld("paper:target"), target, replace(config, interim_eval_episodes=None), 0)
+    assert all("eval_episodes" not in it for it in plain.record["iterations"])
 
 
 def test_collisions_count_only_extra_interactions() -> None:

@@ -476,7 +476,7 @@ ExtraFigure = Callable[[list[dict[str, Any]], Path], Mapping[str, Path]]
 def build_report(
     out_dir: str | Path,
     *,
-    metrics: Sequence[str] = ("final_score", "collisions"),
+    metrics: Sequence[str] | Callable[[list[dict[str, Any]]], Sequence[str]] = ("final_score", "collisions"),
     reference: Mapping[str, Mapping[str, float]] | None = None,
     extra_rows: Mapping[str, Mapping[str, float]]
     | Callable[[list[dict[str, Any]]], Mapping[str, Mapping[str, float]]]
@@ -490,7 +490,8 @@ def build_report(
     """Rebuild ``OUT/table.md`` and the figures from whatever runs of ``out_dir`` have finished.
 
     ``reference_lines(records)`` gives every figure's horizontal reference lines (see :func:`plot_curves`);
-    ``extra_rows`` may be a callable of the records too, for rows computed from them.
+    ``extra_rows`` and ``metrics`` may be callables of the records too, for rows computed from them or columns
+    that only some sweeps' records carry.
 
     Returns ``{name: path}`` of every file written (``table``, ``<figure>``, ``<figure>_csv``, and whatever
     the ``extra`` callables return). ``results.json`` is left alone (the runner owns it). Raises
@@ -504,7 +505,8 @@ def build_report(
     heading = title or f"Results: {out.name}"
     status = f"{len(records)} of {planned} planned runs finished" if planned else f"{len(records)} runs"
     rows = extra_rows(records) if callable(extra_rows) else extra_rows
-    table = table_markdown(records, metrics, reference, rows, methods=methods)
+    columns = metrics(records) if callable(metrics) else metrics
+    table = table_markdown(records, columns, reference, rows, methods=methods)
     text = (
         f"# {heading}\n\n{status}; mean over seeds with the {CONFIDENCE:.0%} bootstrap CI of the mean "
         f"(scipy.stats.bootstrap, BCa).\n\n{table}"

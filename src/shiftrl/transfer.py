@@ -130,7 +130,11 @@ class TransferConfig:
     collect_deterministic: bool = False
     """Collect with the learned policy's mode instead of sampling from it (same for every method)."""
     eval_episodes: int = 10
-    """Evaluation episodes of the deterministic policy after every iteration."""
+    """Evaluation episodes of the deterministic policy after every iteration (the final one always uses these)."""
+    interim_eval_episodes: int | None = None
+    """Evaluation episodes after iterations 0 … K−1 (None: ``eval_episodes``). Fewer make the learning curves
+    noisier and leave the final score as it is; in highway's paper preset the 11 × 100 evaluation episodes were
+    45% of a run's time (docs/results_highway.md)."""
     collision_key: str = "collision"
     """Info key counted as a collision (``collision`` in the gridworld, ``crashed`` in highway-env; empty: the
     environment reports none, and every collision count is 0)."""
@@ -141,6 +145,10 @@ class TransferConfig:
         for name in ("steps_per_iteration", "eval_episodes"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}: expected a positive integer, got {getattr(self, name)}")
+        if self.interim_eval_episodes is not None and self.interim_eval_episodes <= 0:
+            raise ValueError(
+                f"interim_eval_episodes: expected None or a positive integer, got {self.interim_eval_episodes}"
+            )
         if self.target_ratio is not None and not 0.0 < self.target_ratio < 1.0:
             raise ValueError(f"target_ratio: expected None or a number in (0, 1), got {self.target_ratio}")
         for name in ("iterations", "initial_learner_steps", "learner_steps_per_iteration"):
@@ -430,8 +438,11 @@ class _RunLog:
         clock: _Clock,
         on_iteration: Callable[[dict[str, Any]], None] | None,
     ) -> None:
+        cfg = self.config
+        interim = cfg.interim_eval_episodes
+        n_episodes = cfg.eval_episodes if interim is None or k == cfg.iterations else interim
         with clock("evaluate"):
-            res = evaluate(env, learner.as_policy(True, rng), self.config.eval_episodes, rng, self.config.collision_key)
+            res = evaluate(env, learner.as_policy(True, rng), n_episodes, rng, cfg.collision_key)
         row: dict[str, Any] = {
             "iteration": k,
             "target_interactions": self.interactions,
@@ -443,6 +454,8 @@ class _RunLog:
             "collisions_per_1k_steps": self.pending.get("collisions_per_1k_steps", 0.0),
             "longest_collision_run": self.pending.get("longest_collision_run", 0),
         }
+        if interim is not None:  # only then does the count vary by row (older records stay byte-identical)
+            row["eval_episodes"] = n_episodes
         row.update({k2: v for k2, v in self.pending.items() if k2 not in row})
         row.update({f"classifier_{k2}": _round(v) for k2, v in sorted(self.classifier.items())})
         row.update({f"learner_{k2}": _round(v) for k2, v in sorted(self.learner.items())})

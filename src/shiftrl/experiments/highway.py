@@ -56,6 +56,7 @@ __all__ = [
     "CACHE_ENV",
     "EXPERIMENT",
     "PRESETS",
+    "SAFETY_METRICS",
     "SOURCE_ENV_ID",
     "TARGET_ENV_ID",
     "DomainsConfig",
@@ -485,6 +486,7 @@ PRESETS: dict[str, HighwayConfig] = {
             iterations=10,
             steps_per_iteration=1000,
             eval_episodes=100,
+            interim_eval_episodes=20,
             initial_learner_steps=20_000,
             learner_steps_per_iteration=2000,
         ),
@@ -580,8 +582,21 @@ def _references(records: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
     return out
 
 
+SAFETY_METRICS: tuple[str, ...] = ("longest_collision_run", "worst_collisions_per_1k_steps")
+"""The safety-of-collection columns (issue 14): the longest run of consecutive collisions within one episode and
+the worst iteration's collisions per 1,000 steps."""
+
+
+def _table_metrics(records: list[dict[str, Any]]) -> tuple[str, ...]:
+    # Records written before the safety metrics existed (docs/runs/highway_quick_*) lack them: show the columns
+    # only when every record of the sweep has them, rather than refusing to rebuild an old table.
+    safety = tuple(m for m in SAFETY_METRICS if all(m in r for r in records))
+    return ("final_score", "final_crash_rate", "collisions", *safety)
+
+
 def report(out: Path) -> dict[str, Path]:
-    """``table.md`` (final return, crash rate and collisions, mean ± 95% CI; graph hit rates) and Figure 4.
+    """``table.md`` (final return, crash rate, collisions and their safety metrics, mean ± 95% CI; graph hit
+    rates) and Figure 4.
 
     The source SAC policy's and a random policy's returns in the city way appear as rows of the table and as
     reference lines in the return panel.
@@ -590,7 +605,7 @@ def report(out: Path) -> dict[str, Path]:
 
     return build_report(
         out,
-        metrics=("final_score", "final_crash_rate", "collisions"),
+        metrics=_table_metrics,
         extra_rows=_references,
         figures=(CurveFigure(name="figure4", x="iteration", ys=("eval_return", "collisions_cumulative")),),
         extra=(_graph_section,),
