@@ -34,10 +34,12 @@ __all__ = [
     "CurveFigure",
     "build_report",
     "curve_points",
+    "format_numbers",
     "load_records",
     "mean_ci",
     "methods_in_order",
     "plot_curves",
+    "png_bytes",
     "read_run_file",
     "summarize",
     "table_markdown",
@@ -238,7 +240,7 @@ def summarize(
 # --------------------------------------------------------------------------------------------------------
 
 
-def _fmt(*xs: float | None) -> list[str]:
+def format_numbers(*xs: float | None) -> list[str]:
     """Numbers formatted with one shared precision (so a mean and its CI line up).
 
     All integers → integers; otherwise about 4 significant digits of the first value (the mean), never an
@@ -255,8 +257,8 @@ def _fmt(*xs: float | None) -> list[str]:
 
 def _cell(row: Mapping[str, Any]) -> str:
     if row["ci_low"] is None:
-        return _fmt(row["mean"])[0]
-    mean, low, high = _fmt(row["mean"], row["ci_low"], row["ci_high"])
+        return format_numbers(row["mean"])[0]
+    mean, low, high = format_numbers(row["mean"], row["ci_low"], row["ci_high"])
     return f"{mean} [{low}, {high}]"
 
 
@@ -292,12 +294,12 @@ def table_markdown(
             cells.append(_cell(summaries[metric][method]))
             if reference is not None:
                 ref = reference.get(method, {}).get(metric)
-                cells.append(_fmt(ref)[0])
+                cells.append(format_numbers(ref)[0])
         lines.append("| " + " | ".join(cells) + " |")
     for name, values in (extra_rows or {}).items():
         cells = [name, ""]
         for metric in metrics:
-            cells.append(_fmt(values.get(metric))[0])
+            cells.append(format_numbers(values.get(metric))[0])
             if reference is not None:
                 cells.append("")
         lines.append("| " + " | ".join(cells) + " |")
@@ -356,7 +358,8 @@ def curve_points(
     return out
 
 
-def _png_bytes(fig: Any) -> bytes:
+def png_bytes(fig: Any) -> bytes:
+    """A matplotlib figure as PNG bytes, reproducible: the same figure gives the same bytes."""
     buffer = io.BytesIO()
     # No Software metadata: the same data gives the same PNG bytes across matplotlib versions.
     fig.savefig(buffer, format="png", dpi=120, metadata={"Software": None})
@@ -420,7 +423,7 @@ def plot_curves(
     axes[0].legend(loc="best", fontsize="small")
     if title:
         fig.suptitle(title)
-    atomic_write_bytes(out_png, _png_bytes(fig))
+    atomic_write_bytes(out_png, png_bytes(fig))
 
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")

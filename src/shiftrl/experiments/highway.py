@@ -65,6 +65,7 @@ __all__ = [
     "SourceDataConfig",
     "cache_dir",
     "make_target_data",
+    "reference_scores",
     "report",
     "run_highway",
     "source_data",
@@ -568,7 +569,7 @@ _REFERENCE_LABELS = {
 """The reference returns of :func:`build_source_data` shown in the report, with their labels."""
 
 
-def _references(records: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+def reference_scores(records: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Mean over the distinct source datasets of the records of each reference (return and crash rate)."""
     per_source = {r["source_data"]["id"]: r["references"] for r in records if "references" in r}
     out: dict[str, dict[str, float]] = {}
@@ -606,12 +607,12 @@ def report(out: Path) -> dict[str, Path]:
     return build_report(
         out,
         metrics=_table_metrics,
-        extra_rows=_references,
+        extra_rows=reference_scores,
         figures=(CurveFigure(name="figure4", x="iteration", ys=("eval_return", "collisions_cumulative")),),
         extra=(_graph_section,),
         title="Highway: expressway → city way (Figure 4)",
         reference_lines=lambda recs: {
-            "eval_return": {label: ref["final_score"] for label, ref in _references(recs).items()}
+            "eval_return": {label: ref["final_score"] for label, ref in reference_scores(recs).items()}
         },
     )
 

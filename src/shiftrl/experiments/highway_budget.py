@@ -105,8 +105,8 @@ def report(out: Path) -> dict[str, Path]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from shiftrl.experiments.highway import _references
-    from shiftrl.report import _fmt, _png_bytes, load_records
+    from shiftrl.experiments.highway import reference_scores
+    from shiftrl.report import format_numbers, load_records, png_bytes
 
     out = Path(out)
     records = load_records(out)
@@ -128,12 +128,14 @@ def report(out: Path) -> dict[str, Path]:
         cells = [p["method"], str(p["budget"]) if p["uses_target"] else "—", str(p["total"]), str(p["n"])]
         for m in metrics:
             q = points[m][i]
-            m_txt, lo_txt, hi_txt = _fmt(q["mean"], q["low"], q["high"])
+            m_txt, lo_txt, hi_txt = format_numbers(q["mean"], q["low"], q["high"])
             cells.append(m_txt if lo_txt == "—" else f"{m_txt} [{lo_txt}, {hi_txt}]")
         lines.append("| " + " | ".join(cells) + " |")
-    refs = _references(records)
+    refs = reference_scores(records)
     for label, ref in refs.items():
-        lines.append(f"| {label} | — | — | | {_fmt(ref['final_score'])[0]} | {_fmt(ref['final_crash_rate'])[0]} | — |")
+        lines.append(
+            f"| {label} | — | — | | {format_numbers(ref['final_score'])[0]} | {format_numbers(ref['final_crash_rate'])[0]} | — |"
+        )
     written = {"table": atomic_write_text(out / "table.md", "\n".join(lines) + "\n")}
 
     fig = Figure(figsize=(9.6, 3.6), layout="constrained")
@@ -170,7 +172,7 @@ def report(out: Path) -> dict[str, Path]:
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="best", fontsize="x-small")
     fig.suptitle("Highway city way: final return and collisions against the target budget")
-    written["budget"] = atomic_write_bytes(out / "budget.png", _png_bytes(fig))
+    written["budget"] = atomic_write_bytes(out / "budget.png", png_bytes(fig))
     written["budget_csv"] = atomic_write_text(out / "budget.csv", buffer.getvalue())
     return written
 
