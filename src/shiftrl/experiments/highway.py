@@ -523,9 +523,10 @@ PRESETS: dict[str, HighwayConfig] = {
         ),
     ),
 }
-"""``paper`` (§5.2 budgets; ~6–7 core-hours), ``quick`` (the same shape, smaller: 4 methods × 5 seeds, SAC
-included, takes 12 min 18 s on 2 otherwise idle cores — docs/results_highway.md) and ``smoke`` (CLI tests:
-4-second episodes, tiny networks)."""
+"""``paper`` (§5.2 budgets; one run takes 6–9 min on a core, so source, target, darc, ours and ours-filtered × 5
+seeds take about 1 h 50 min on 2 cores, the shared 100k-step SAC run included), ``quick`` (the same shape,
+smaller: a run takes ~3 min) and ``smoke`` (CLI tests: 4-second episodes, tiny networks). Measured in
+docs/results_highway.md."""
 
 
 # -------------------------------------------------------------------------------------------------- report
