@@ -104,6 +104,7 @@ def report(out: Path) -> dict[str, Path]:
     """``table.md`` (final return, crash rate, collisions per method and budget) and ``budget.png`` (+ CSV)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import NullLocator
 
     from shiftrl.experiments.highway import reference_scores
     from shiftrl.report import format_numbers, load_records, png_bytes
@@ -167,6 +168,11 @@ def report(out: Path) -> dict[str, Path]:
             for k, (name, ref) in enumerate(refs.items()):
                 ax.axhline(ref["final_score"], color="0.4", linestyle=(":", "-.")[k % 2], linewidth=1, label=name)
         ax.set_xscale("log")
+        # Ticks at the measured totals: within one decade the log axis would label every minor tick in
+        # scientific notation, which overprints (two budgets 200 and 1000 gave unreadable 2.7×10³ … 3.5×10³).
+        totals = sorted({p["total"] for p in points[metric] if p["uses_target"]})
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.set_xticks(totals, [f"{t:,}" for t in totals])
         ax.set_xlabel("total target interactions (initial + extra)")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
