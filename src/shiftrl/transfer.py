@@ -337,12 +337,13 @@ def run_transfer(
         with clock("collect"):  # line 5: Algorithm 1 (graph) or the current learned policy
             policy: Policy | None = None
             if spec.collector == "graph":  # Algorithm 1: build the graph from filtered source + all target data
-                relative = correction is not None and correction.graph_eta == "relative"
+                # The relative η of a bounded method: keep at least the top ξ_g of source by q_SAS (None: printed η).
+                xi_g = correction.graph_xi if correction is not None and correction.graph_eta == "relative" else None
                 graph, log.graph_info = TransitionGraph.from_datasets(
                     source, target, classifier if spec.graph_filter else None, None, embedding, action_embedding,
-                    config=graph_cfg, keep_at_least=correction.graph_xi if relative and correction else None,
+                    config=graph_cfg, keep_at_least=xi_g,
                 )  # fmt: skip
-                log.graph_eta = log.graph_info.eta if relative else None
+                log.graph_eta = log.graph_info.eta if xi_g is not None else None
                 policy = GraphBehaviourPolicy(
                     graph, None, learner.as_policy(config.collect_deterministic, rng), rng,
                     action_embedding=graph.action_embedding,

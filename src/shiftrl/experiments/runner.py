@@ -183,10 +183,6 @@ def _accepts(run_fn: RunFn, name: str) -> bool:
     )
 
 
-def _accepts_progress(run_fn: RunFn) -> bool:
-    return _accepts(run_fn, "progress")
-
-
 def _check_artifacts(files: Mapping[str, Any]) -> dict[str, bytes]:
     out: dict[str, bytes] = {}
     for name, data in files.items():
@@ -242,7 +238,7 @@ def execute_run(
     files: dict[str, bytes] = {}
     try:
         kwargs: dict[str, Any] = {}
-        if _accepts_progress(run_fn):
+        if _accepts(run_fn, "progress"):
             kwargs["progress"] = progress
         if _accepts(run_fn, "artifacts"):
             kwargs["artifacts"] = files
@@ -610,7 +606,7 @@ def _run_local(
 ) -> None:
     n_workers = min(workers or available_cores(), len(pending))
     ctx = _pool_context()
-    with_progress = display.rich and _accepts_progress(run_fn)
+    with_progress = display.rich and _accepts(run_fn, "progress")
     progress_queue = ctx.Queue() if with_progress else None
     stop = threading.Event()
 
