@@ -15,6 +15,7 @@ from shiftrl.learners.losses import (
     advantage_weights,
     atanh_clipped,
     categorical_entropy,
+    clip_to_return_bounds,
     ensemble_mse,
     expected_value,
     expectile_loss,
@@ -51,6 +52,15 @@ def close(a: torch.Tensor, expected: object, atol: float = 1e-6) -> None:
 def test_td_target_termination_stops_bootstrapping() -> None:
     # y = r + γ(1 − term)V': [1 + 0.9·2, 0.5 + 0] — the second transition is terminal.
     close(td_target(t([1.0, 0.5]), t([0.0, 1.0]), t([2.0, 3.0]), 0.9), [2.8, 0.5])
+
+
+def test_clip_to_return_bounds_by_hand() -> None:
+    # Rewards in [−0.1, 1], γ = 0.9: every return lies in [−0.1/0.1, 1/0.1] = [−1, 10].
+    close(clip_to_return_bounds(t([-5.0, -1.0, 3.0, 10.0, 12.0]), t(-0.1), t(1.0), 0.9), [-1.0, -1.0, 3.0, 10.0, 10.0])
+    # Rewards in [0.2, 0.5], γ = 0.5: a terminated episode can return 0, so the bounds are [0, 1], not [0.4, 1].
+    close(clip_to_return_bounds(t([-3.0, 0.3, 7.0]), t(0.2), t(0.5), 0.5), [0.0, 0.3, 1.0])
+    # All rewards negative: [−2/0.5, 0] = [−4, 0].
+    close(clip_to_return_bounds(t([-9.0, -1.0, 2.0]), t(-2.0), t(-1.0), 0.5), [-4.0, -1.0, 0.0])
 
 
 def test_expected_value_discrete_and_ensemble() -> None:

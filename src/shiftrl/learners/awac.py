@@ -11,6 +11,8 @@ min_e Q_e(s, ã), ã ~ π(·|s) (continuous, one sample). Discrete policy: categ
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -25,6 +27,7 @@ from shiftrl.learners.losses import (
     advantage_weights,
     atanh_clipped,
     categorical_entropy,
+    clip_to_return_bounds,
     ensemble_mse,
     expected_value,
     tanh_gaussian_log_prob,
@@ -75,6 +78,13 @@ class AWACConfig:
     """Transitions per update (sampled with replacement by ``fit``)."""
     n_critics: int = 2
     """Q networks in the ensemble (2 = twin Q); targets and advantages use their minimum."""
+    value_clip: bool = False
+    """Clamp the critic's bootstrap value V(s') to [min(0, r_min)/(1 − γ), max(0, r_max)/(1 − γ)], the range of
+    every discounted return of the rewards seen in training so far (running min/max over the batches). Off: the
+    critic target as in AWAC. Why: on data that mix two domains the greedy policy's E_π Q̄(s', ·) can rest on
+    over-estimated actions and the critic grows without bound — highway's filtered source + target data drove the
+    mean Q to 260–1,156 against a bound of 100 (docs/results_highway.md); the clamp cannot fix a wrong ranking of
+    actions, only stop the runaway."""
     log_std_min: float = -5.0
     """Lower bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
     log_std_max: float = 2.0
@@ -109,6 +119,28 @@ class AWACLearner(LearnerBase):
 
     def _build(self) -> None:
         self._build_actor_critics()
+        # Running reward range of the training batches (for ``value_clip``): empty until the first batch.
+        self._reward_min = torch.tensor(math.inf)
+        self._reward_max = torch.tensor(-math.inf)
+
+    def _bootstrap(self, next_values: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        """V(s') for the critic target: as is, or clamped to the return bounds (``value_clip``)."""
+        if not self.config.value_clip:
+            return next_values
+        # Tensors, not floats: no device sync per update. The range only widens, so it is the training data's.
+        self._reward_min = torch.minimum(self._reward_min, rewards.min())
+        self._reward_max = torch.maximum(self._reward_max, rewards.max())
+        return clip_to_return_bounds(next_values, self._reward_min, self._reward_max, self.config.gamma)
+
+    def state_dict(self) -> dict[str, Any]:
+        state = super().state_dict()
+        state["reward_range"] = [float(self._reward_min), float(self._reward_max)]
+        return state
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        super().load_state_dict(state)
+        lo, hi = state.get("reward_range", (math.inf, -math.inf))  # checkpoints before value_clip have none
+        self._reward_min, self._reward_max = torch.tensor(float(lo)), torch.tensor(float(hi))
 
     def _param_groups(self) -> list[dict[str, Any]]:
         return [
@@ -137,7 +169,8 @@ class AWACLearner(LearnerBase):
         with torch.no_grad():
             next_probs, _ = softmax_policy(self.actor(batch.next_observations))
             q_next = self.critic_target(batch.next_observations).amin(dim=0)  # (B, A)
-            target = td_target(batch.rewards, batch.terminations, expected_value(next_probs, q_next), cfg.gamma)
+            next_v = self._bootstrap(expected_value(next_probs, q_next), batch.rewards)
+            target = td_target(batch.rewards, batch.terminations, next_v, cfg.gamma)
         q_taken = q_all.gather(2, actions.view(1, b, 1).expand(n, b, 1)).squeeze(2)  # (E, B)
         critic_losses = ensemble_mse(q_taken, target)  # (E,)
 
@@ -168,7 +201,7 @@ class AWACLearner(LearnerBase):
             mean_n, log_std_n = self.actor(next_obs)
             next_actions = torch.tanh(mean_n + log_std_n.exp() * noise[0])
             q_next = self.critic_target(torch.cat([next_obs, next_actions], dim=1)).squeeze(2).amin(dim=0)
-            target = td_target(batch.rewards, batch.terminations, q_next, cfg.gamma)
+            target = td_target(batch.rewards, batch.terminations, self._bootstrap(q_next, batch.rewards), cfg.gamma)
         critic_losses = ensemble_mse(q_data, target)
 
         mean, log_std = self.actor(obs)

@@ -19,6 +19,7 @@ __all__ = [
     "advantage_weights",
     "atanh_clipped",
     "categorical_entropy",
+    "clip_to_return_bounds",
     "ensemble_mse",
     "expected_value",
     "expectile_loss",
@@ -45,6 +46,22 @@ def td_target(
     Only a termination stops bootstrapping; a truncated transition (time limit) still bootstraps from V(s').
     """
     return rewards + gamma * (1.0 - terminations) * next_values
+
+
+def clip_to_return_bounds(
+    values: torch.Tensor, reward_min: torch.Tensor, reward_max: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """Clamp state values to the range every discounted return of bounded rewards lies in.
+
+    With per-step rewards in [r_min, r_max] and γ < 1, any return Σ_t γ^t·r_t of an episode (which may terminate,
+    after which every reward is 0) lies in [min(0, r_min)/(1 − γ), max(0, r_max)/(1 − γ)]; so does every true Q
+    and V. ``values`` (any shape), ``reward_min`` and ``reward_max`` 0-d tensors. Used on the critic's bootstrap
+    value V(s') by ``AWACConfig.value_clip``.
+    """
+    scale = 1.0 / (1.0 - gamma)
+    lo = torch.clamp(reward_min, max=0.0) * scale
+    hi = torch.clamp(reward_max, min=0.0) * scale
+    return torch.minimum(torch.maximum(values, lo), hi)
 
 
 def expected_value(probs: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
