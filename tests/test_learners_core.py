@@ -453,20 +453,11 @@ def test_awac_value_clip_bounds_the_bootstrap_value(kind: str, value_clip: bool)
     """A target critic that says Q ≡ 1000 against rewards in [0, 1] (γ = 0.5, bound 2).
 
     With the online critic's output layer zeroed, the first update's critic loss is exactly mean(y²) with
-    y = r + γ·V(s'): V(s') = 1000 unclipped, 2 = max(0, r_max)/(1 − γ) clipped.
+    y = r + γ·(1 − term)·V(s'): V(s') = 1000 unclipped, 2 = max(0, r_max)/(1 − γ) clipped.
     """
     n = 32
     rng = np.random.default_rng(0)
-    ds = random_dataset(kind, n=n)
-    ds = TransitionDataset(
-        observations=ds.observations,
-        actions=ds.actions,
-        rewards=np.tile(np.array([0.0, 1.0], np.float32), n // 2),
-        next_observations=ds.next_observations,
-        terminations=np.zeros(n, bool),
-        truncations=np.zeros(n, bool),
-        action_space=ds.action_space,
-    )
+    ds = random_dataset(kind, n=n).with_rewards(np.tile(np.array([0.0, 1.0], np.float32), n // 2))
     learner = build("awac", kind, gamma=0.5, batch_size=n, value_clip=value_clip)
     with torch.no_grad():
         for critic, bias in ((learner.critic, 0.0), (learner.critic_target, 1000.0)):
@@ -475,7 +466,7 @@ def test_awac_value_clip_bounds_the_bootstrap_value(kind: str, value_clip: bool)
     data = TensorData.from_dataset(ds)
     batch = data.sample(n, rng)
     v_next = 2.0 if value_clip else 1000.0
-    expected = float(((batch.rewards.double() + 0.5 * v_next) ** 2).mean())
+    expected = float(((batch.rewards.double() + 0.5 * (1.0 - batch.terminations.double()) * v_next) ** 2).mean())
     metrics = learner.update(batch)
     assert metrics["q1_loss"] == pytest.approx(expected, rel=1e-6)
     if value_clip:  # the running reward range is part of the checkpoint

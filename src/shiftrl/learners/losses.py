@@ -61,7 +61,7 @@ def clip_to_return_bounds(
     scale = 1.0 / (1.0 - gamma)
     lo = torch.clamp(reward_min, max=0.0) * scale
     hi = torch.clamp(reward_max, min=0.0) * scale
-    return torch.minimum(torch.maximum(values, lo), hi)
+    return torch.clamp(values, lo, hi)
 
 
 def expected_value(probs: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
