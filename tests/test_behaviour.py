@@ -57,6 +57,17 @@ def test_graph_states_act_greedily_and_others_fall_back() -> None:
     assert policy.hit_rate == 0.0
 
 
+def test_min_evidence_hands_thinly_evidenced_states_to_the_fallback() -> None:
+    # s0: the greedy action 1 was seen once; s1: action 0 three times.
+    g = graph_of([(0, 0, -1.0, 1, True), (0, 1, 1.0, 2, True)] + [(1, 0, 1.0, 2, True)] * 3, min_evidence=2)
+    fallback = Recorder(3)
+    policy = GraphBehaviourPolicy(g, None, fallback, np.random.default_rng(0))
+    np.testing.assert_array_equal(policy(obs(0, 1)), [3, 0])  # s0: the learner's action, not the next-best 0
+    np.testing.assert_array_equal(policy.last_from_graph, [False, True])
+    np.testing.assert_array_equal(fallback.calls[0], obs(0))
+    assert policy.hit_rate == 0.5
+
+
 def test_the_same_seed_gives_the_same_actions() -> None:
     g = graph_of([(0, a, 1.0, 1, True) for a in range(4)])
     runs = [GraphBehaviourPolicy(g, None, Recorder(0), np.random.default_rng(3))(obs(*[0] * 50)) for _ in range(2)]

@@ -25,6 +25,7 @@ from shiftrl.graph import (
     empirical_dynamics,
     empirical_dynamics_target_first,
     intrinsic_reward,
+    pair_evidence,
     state_values,
     state_values_untried,
 )
@@ -135,6 +136,13 @@ def test_empirical_dynamics_target_first_by_hand() -> None:
     np.testing.assert_array_equal(
         empirical_dynamics_target_first(counts, np.zeros(9), edge_sa, 4), empirical_dynamics(counts, edge_sa, 4)
     )
+
+
+def test_pair_evidence_by_hand() -> None:
+    # pairs: source only (5, 0); mixed (3, 2); source only (1, 0); target only (7, 7)
+    counts, target = np.array([5, 3, 1, 7]), np.array([0, 2, 0, 7])
+    np.testing.assert_array_equal(pair_evidence(counts, target, target_first=True), [5, 2, 1, 7])
+    np.testing.assert_array_equal(pair_evidence(counts, target, target_first=False), [5, 3, 1, 7])
 
 
 def test_intrinsic_reward_by_hand_on_three_states() -> None:
@@ -270,6 +278,44 @@ def test_a_new_action_raises_every_other_vertex_to_the_prior() -> None:
     np.testing.assert_allclose(g.values(np.array([0, 1])), [-1.0, -1.0])  # action 0 is the whole vocabulary
     g.add(1, 1, 0.0, 1, True)  # action 1 appears at s1: untried at s0
     np.testing.assert_allclose(g.values(np.array([0])), [-0.5])
+
+
+# s0: a0 ended well once (+1), a1 ten times (+0.5 each); s1: a0 ten times (+1). All terminal, so Q = mean reward.
+THIN: list[Transition] = [(0, 0, 1.0, 9, True)] + [(0, 1, 0.5, 9, True)] * 10 + [(1, 0, 1.0, 9, True)] * 10
+
+
+def test_min_evidence_defers_a_thin_greedy_pair_to_the_learned_policy() -> None:
+    printed = build(THIN, GraphConfig(alpha=0.0))
+    printed.solve()
+    assert printed.q_values(0) == {0: pytest.approx(1.0), 1: pytest.approx(0.5)}
+    actions, found = printed.greedy_actions(np.array([0, 1]), np.random.default_rng(0))
+    np.testing.assert_array_equal(found, [True, True])  # Algorithm 1 as printed: the once-tried a0 wins at s0
+    np.testing.assert_array_equal(actions, [0, 0])
+    for n, expected in ((2, [False, True]), (10, [False, True]), (11, [False, False])):
+        g = build(THIN, GraphConfig(alpha=0.0, min_evidence=n))
+        g.solve()
+        assert all_q(g) == all_q(printed)  # value iteration is unchanged
+        actions, found = g.greedy_actions(np.array([0, 1, 42]), np.random.default_rng(0))
+        # s0 is left to the learner, not to its next-best a1 (which has the evidence): greedy or defer.
+        np.testing.assert_array_equal(found, [*expected, False])
+        np.testing.assert_array_equal(actions[~found], 0)
+    # With the target's evidence first, a pair tried 10 times in the source and once in the target rests on 1.
+    mixed = [(0, 0, 1.0, 9, True)] * 11
+    for override, expected_found in ((True, False), (False, True)):
+        g = build(
+            mixed, GraphConfig(alpha=0.0, min_evidence=2, target_overrides_source=override), [False] * 10 + [True]
+        )
+        g.solve()
+        assert g.greedy_actions(np.array([0]), np.random.default_rng(0))[1][0] == expected_found
+
+
+def test_min_evidence_leaves_a_deliberate_untried_try_alone() -> None:
+    # TRAP's s0 bump rests on 3 transitions and s1's a1 on 1; with the prior, s0 tries the untried a1.
+    g = build(TRAP, GraphConfig(alpha=0.0, gamma=0.9, untried_value=-0.5, min_evidence=5, solve_tol=1e-13))
+    g.solve()
+    actions, found = g.greedy_actions(np.array([0, 1]), np.random.default_rng(0))
+    np.testing.assert_array_equal(found, [True, False])
+    np.testing.assert_array_equal(actions, [1, 0])
 
 
 # s0 --a0--> s1 (the door) seen 10 times in the source; the target bumped into the closed door once (s0 → s0).
@@ -538,6 +584,9 @@ def test_add_many_rejects_bad_input() -> None:
         ("target_overrides_source", 1),
         ("untried_value", math.nan),
         ("untried_value", math.inf),
+        ("min_evidence", 0),
+        ("min_evidence", True),
+        ("min_evidence", 2.0),
     ],
 )
 def test_config_validation(field: str, value: object) -> None:

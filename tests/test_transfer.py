@@ -12,7 +12,9 @@ from shiftrl.corrections import CorrectionConfig, top_fraction_mask
 from shiftrl.data import TransitionDataset
 from shiftrl.envs.gridworld import GridWorld
 from shiftrl.experiments.gridworld import PRESETS, make_source_data, make_target_data, run_gridworld
+from shiftrl.graph import GraphConfig
 from shiftrl.transfer import (
+    DEFER_EVIDENCE,
     METHODS,
     TransferConfig,
     compose_training_data,
@@ -126,6 +128,12 @@ def test_bounded_methods_use_the_correction_config() -> None:
     assert METHODS["ours-filtered-clipped"].correction_config(base) == replace(base, reward="clipped")
     assert METHODS["ours-filtered-absolute-eta"].correction_config(base) == replace(base, graph_eta="absolute")
     assert METHODS["darc-filtered"].collector == "policy" and METHODS["darc-filtered"].needs_classifier
+    defer = METHODS["ours-filtered-defer"]
+    assert defer.correction_config(base) == base and defer.collector == "graph"
+    graph = GraphConfig(alpha=0.5)
+    assert defer.graph_config(graph) == replace(graph, min_evidence=DEFER_EVIDENCE) and DEFER_EVIDENCE > 1
+    assert METHODS["ours-filtered"].graph_config(graph) is graph
+    assert METHODS["ours-no-intrinsic"].graph_config(graph) == replace(graph, alpha=0.0)
     data = compose_training_data(
         METHODS["ours-filtered"],
         tiny(6, 1.0),

@@ -25,6 +25,7 @@ from shiftrl.graph import ActionEmbedding, Embedding, GraphConfig, TransitionGra
 from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
 
 __all__ = [
+    "DEFER_EVIDENCE",
     "METHODS",
     "MethodSpec",
     "TransferConfig",
@@ -54,6 +55,9 @@ class MethodSpec:
     *bounded* method, which uses ``TransferConfig.correction`` with these ``(field, value)`` overrides (its
     ablations): reward-scale Δr, the learner's source filter and the relative η (:mod:`shiftrl.corrections`)."""
 
+    graph: tuple[tuple[str, Any], ...] = ()
+    """``(field, value)`` overrides of ``TransferConfig.graph`` for this method (e.g. ``min_evidence``)."""
+
     @property
     def needs_classifier(self) -> bool:
         return self.reward_mod or self.correction is not None or (self.collector == "graph" and self.graph_filter)
@@ -62,6 +66,17 @@ class MethodSpec:
         """This method's correction config (``base`` with its overrides), or None for the paper's methods."""
         return None if self.correction is None else replace(base, **dict(self.correction))
 
+    def graph_config(self, base: GraphConfig) -> GraphConfig:
+        """This method's graph config: ``base`` with α = 0 if it drops eq. 7's bonus, then its overrides."""
+        cfg = base if self.intrinsic else replace(base, alpha=0.0)
+        return replace(cfg, **dict(self.graph)) if self.graph else cfg
+
+
+DEFER_EVIDENCE = 5
+"""``GraphConfig.min_evidence`` of ``ours-filtered-defer``: the graph acts only on greedy pairs whose p̂ rests on
+at least 5 transitions. Chosen on the quick highway preset (seed 0's collection: greedy pairs with fewer crashed
+3–5 times as often per step as the rest) and checked on the gridworld paper layout (docs/results_highway.md,
+Session 6); a count, so the same value serves both experiments."""
 
 METHODS: dict[str, MethodSpec] = {
     "source": MethodSpec(use_source=True, use_target=False, reward_mod=False, collector="none"),
@@ -87,10 +102,15 @@ METHODS: dict[str, MethodSpec] = {
         True, True, reward_mod=True, collector="graph", correction=(("graph_eta", "absolute"),)
     ),
     "darc-filtered": MethodSpec(True, True, reward_mod=True, collector="policy", correction=()),
+    # The graph defers to the learned policy where its greedy pair rests on too few transitions (GraphConfig.min_evidence).
+    "ours-filtered-defer": MethodSpec(
+        True, True, reward_mod=True, collector="graph", correction=(), graph=(("min_evidence", DEFER_EVIDENCE),)
+    ),
 }
 """The methods of §5 (Source, Target, DARC, Ours), three ablations of ours, and ``ours-filtered`` — ours with the
 bounded corrections of :mod:`shiftrl.corrections` — with its ablations (each removes or replaces one part;
-``darc-filtered`` collects with the learned policy instead of the graph)."""
+``darc-filtered`` collects with the learned policy instead of the graph), and ``ours-filtered-defer``, whose graph
+leaves thinly evidenced greedy choices to the learned policy (``GraphConfig.min_evidence``)."""
 
 
 @dataclass(frozen=True)
@@ -100,7 +120,7 @@ class TransferConfig:
     method: str = "ours"
     """One of: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod, ours-filtered,
     ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
-    ours-filtered-absolute-eta, darc-filtered."""
+    ours-filtered-absolute-eta, darc-filtered, ours-filtered-defer."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000
@@ -317,7 +337,7 @@ def run_transfer(
     learner = make_learner(config.learner, obs_space, act_space, config.learner_config, seed=seed)
     n_obs = int(np.prod(source.obs_shape))
     classifier = DomainClassifier(n_obs, act_space, config.classifier, seed=seed) if spec.needs_classifier else None
-    graph_cfg = config.graph if spec.intrinsic else replace(config.graph, alpha=0.0)
+    graph_cfg = spec.graph_config(config.graph)
     correction = spec.correction_config(config.correction)
     target, graph, log = initial_target, None, _RunLog(config, seed)
 

@@ -52,6 +52,7 @@ from shiftrl.graph.equations import (
     empirical_dynamics,
     empirical_dynamics_target_first,
     intrinsic_reward,
+    pair_evidence,
     state_values,
     state_values_untried,
 )
@@ -75,6 +76,7 @@ __all__ = [
     "intrinsic_reward",
     "make_action_embedding",
     "make_embedding",
+    "pair_evidence",
     "state_values",
     "state_values_untried",
 ]

@@ -55,6 +55,17 @@ class GraphConfig:
     recorded. 0 is the paper's initial Q and the leaf_value default: an unknown outcome is valued like a state the
     data never left."""
 
+    min_evidence: int = 1
+    """The graph acts at φ(s) only if p̂ of its greedy action rests on at least this many transitions
+    (:func:`~shiftrl.graph.pair_evidence`: N_T(s, a) where the target tried the pair, else N(s, a)); where it
+    rests on fewer, the learned policy acts, as at an unknown state (Algorithm 1, line 19). 1 (the default): any
+    recorded action, Algorithm 1 as printed. Why: eq. 8's max over actions prefers the pair whose few samples
+    happened to end well (an action tried twice without a crash beats one tried fifty times with one), and on a
+    coarse φ those few samples come from other situations merged into the vertex (highway quick, seed 0: greedy
+    pairs with N < 5 crashed 1.4–1.9% of the steps, the others 0.4%, the learned policy 0.3%;
+    docs/results_highway.md, Session 6). Value iteration is unchanged; only who acts changes. An untried action
+    chosen through untried_value is exempt: that is a deliberate try, not a noisy estimate."""
+
     sampled_batch_size: int = 64
     """(s, a) pairs drawn uniformly (with replacement) for the per-step sampled update (Algorithm 1, line 23)."""
 
@@ -103,6 +114,13 @@ class GraphConfig:
                 self.untried_value is None
                 or (not isinstance(self.untried_value, bool) and math.isfinite(self.untried_value)),
                 "None or a finite value",
+            ),
+            (
+                "min_evidence",
+                isinstance(self.min_evidence, int)
+                and not isinstance(self.min_evidence, bool)
+                and self.min_evidence >= 1,
+                "an integer >= 1",
             ),
             ("sampled_batch_size", self.sampled_batch_size >= 1, "an integer >= 1"),
             ("solve_tol", math.isfinite(self.solve_tol) and self.solve_tol >= 0.0, "a finite value >= 0"),

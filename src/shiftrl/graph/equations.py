@@ -7,7 +7,9 @@
 * :func:`bellman_backup` — eq. 8, ``Q(s,a) = Σ_s' p̂ [r̂ + γ · V(s')]`` with no bootstrap through terminal edges;
 * :func:`state_values` — the ``max_{a': β(a'|s') > 0} Q(s', a')`` of eq. 8, as printed;
 * :func:`state_values_untried` — that max with untried actions valued by a stated prior
-  (``GraphConfig.untried_value``, the remedy of docs/method.md "Safe collection").
+  (``GraphConfig.untried_value``, the remedy of docs/method.md "Safe collection");
+* :func:`pair_evidence` — how many transitions eq. 6's ``p̂(·|s,a)`` rests on, which the greedy choice of
+  Algorithm 1 line 17 may require to be large enough (``GraphConfig.min_evidence``, a departure).
 
 Arrays are indexed by dense ids: ``edge_sa`` maps an edge to its state-action pair, ``sa_vertex`` a pair to its
 vertex. :class:`shiftrl.graph.TransitionGraph` keeps those arrays and calls these functions.
@@ -24,6 +26,7 @@ __all__ = [
     "empirical_dynamics",
     "empirical_dynamics_target_first",
     "intrinsic_reward",
+    "pair_evidence",
     "state_values",
     "state_values_untried",
 ]
@@ -80,6 +83,29 @@ def _target_first_ratio(
     out: np.ndarray = np.where(use_target, target_counts, counts) / np.where(
         use_target, pair_target_totals, pair_totals
     )
+    return out
+
+
+def pair_evidence(pair_counts: np.ndarray, pair_target_counts: np.ndarray, target_first: bool) -> np.ndarray:
+    """The number of transitions eq. 6's ``p̂(·|s,a)`` of each pair is estimated from.
+
+    That is ``N(s,a)`` for eq. 6 as printed; with the target's evidence first
+    (:func:`empirical_dynamics_target_first`) it is ``N_T(s,a)`` where the target tried the pair and ``N(s,a)``
+    elsewhere — the denominator of the ratio that p̂ actually uses.
+
+    Args:
+        pair_counts: ``(P,)`` ``N(s, a)``, source and target together (positive for a recorded pair).
+        pair_target_counts: ``(P,)`` target-domain part ``N_T(s, a)`` (``0 <= N_T <= N``).
+        target_first: whether p̂ uses the target's counts alone where there are any (``target_overrides_source``).
+
+    Returns:
+        ``(P,)`` int64 counts.
+    """
+    counts = np.asarray(pair_counts, dtype=np.int64)
+    if not target_first:
+        return counts.copy()
+    target = np.asarray(pair_target_counts, dtype=np.int64)
+    out: np.ndarray = np.where(target > 0, target, counts)
     return out
 
 

@@ -36,6 +36,7 @@ from shiftrl.graph.equations import (
     empirical_dynamics,
     empirical_dynamics_target_first,
     intrinsic_reward,
+    pair_evidence,
     state_values,
     state_values_untried,
 )
@@ -225,7 +226,8 @@ class TransitionGraph:
 
         Returns:
             ``(actions, found)``: int64 action keys ``(B,)`` (0 where not found) and bool ``(B,)``, False where
-            the key is not a vertex or has no recorded action (the learned policy must act there).
+            the key is not a vertex or has no recorded action, or where the greedy action's p̂ rests on fewer
+            than ``config.min_evidence`` transitions (the learned policy must act there).
         """
         k = _as_int64("keys", keys)
         b = len(k)
@@ -248,6 +250,15 @@ class TransitionGraph:
         hit_rows = rows[owner[order[last]]]
         actions[hit_rows] = self._actions.keys[self._sa_action.data[winners]]
         found[hit_rows] = True
+        if self.config.min_evidence > 1:
+            # GraphConfig.min_evidence: a greedy pair whose p̂ rests on too few transitions leaves the state to the
+            # learned policy (found False), as an unknown state would; an untried pick below overrides this.
+            evidence = pair_evidence(
+                self._sa_count.data[winners], self._sa_tcount.data[winners], self.config.target_overrides_source
+            )
+            weak = hit_rows[evidence < self.config.min_evidence]
+            found[weak] = False
+            actions[weak] = 0
         u = self.config.untried_value
         if u is not None:
             # The remedy (GraphConfig.untried_value): where every recorded action is worth less than the prior of
@@ -262,6 +273,7 @@ class TransitionGraph:
                 pick = rng.random((len(explore), n_act))
                 pick[recorded[explore]] = -1.0
                 actions[rows[explore]] = self._actions.keys[np.argmax(pick, axis=1)]
+                found[rows[explore]] = True  # a deliberate try is exempt from min_evidence
         return actions, found
 
     def has_pairs(self, keys: np.ndarray, actions: np.ndarray) -> np.ndarray:
