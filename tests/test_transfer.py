@@ -216,6 +216,19 @@ def test_same_seed_same_record_other_seed_differs() -> None:
     assert json.dumps(a, sort_keys=True) != json.dumps(c, sort_keys=True)
 
 
+def test_a_graph_override_method_is_its_base_method_with_the_override_set() -> None:
+    # ours-filtered-defer is ours-filtered with graph.min_evidence = DEFER_EVIDENCE, nothing else: the records
+    # match except for the method's name (so a sweep with --set transfer.graph.min_evidence=5 measures it too).
+    named = run_gridworld(SMOKE.with_method("ours-filtered-defer"), 1)
+    graph = replace(SMOKE.transfer.graph, min_evidence=DEFER_EVIDENCE)
+    overridden = run_gridworld(replace(SMOKE, transfer=replace(SMOKE.transfer, method="ours-filtered", graph=graph)), 1)
+    assert named.pop("method") == "ours-filtered-defer" and overridden.pop("method") == "ours-filtered"
+    assert json.dumps(named, sort_keys=True) == json.dumps(overridden, sort_keys=True)
+    printed = run_gridworld(SMOKE.with_method("ours-filtered"), 1)
+    hits = [[row["graph_hit_rate"] for row in r["iterations"] if "graph_hit_rate" in row] for r in (named, printed)]
+    assert hits[0] != hits[1]  # the override changes who acts, so the test can fail
+
+
 def test_every_method_sees_the_same_data() -> None:
     assert make_source_data(SMOKE, 4) == make_source_data(SMOKE.with_method("target"), 4)
     assert make_target_data(SMOKE, 4) == make_target_data(SMOKE.with_method("darc"), 4)
