@@ -150,7 +150,7 @@ def test_method_table() -> None:
     assert METHODS["target"].collector == "policy" and not METHODS["target"].use_source
     assert METHODS["darc"].reward_mod and METHODS["darc"].collector == "policy"
     assert METHODS["ours"].reward_mod and METHODS["ours"].collector == "graph"
-    assert not METHODS["ours-no-intrinsic"].intrinsic
+    assert METHODS["ours-no-intrinsic"].graph_config(GraphConfig()).alpha == 0.0
     assert not METHODS["ours-no-filter"].graph_filter and METHODS["ours-no-filter"].needs_classifier
     assert METHODS["ours-no-reward-mod"].needs_classifier  # the η filter still needs q_SAS
 

@@ -48,15 +48,14 @@ class MethodSpec:
     """``"none"``, ``"policy"`` (the current learned policy) or ``"graph"`` (Algorithm 1)."""
     graph_filter: bool = True
     """Apply the η filter of Algorithm 1 line 7 (``False``: every source transition enters the graph)."""
-    intrinsic: bool = True
-    """Keep the count-based intrinsic reward of eq. 7 (``False``: α = 0)."""
     correction: tuple[tuple[str, Any], ...] | None = None
     """None: the paper's use of the classifiers (eq. 14 relabelling if ``reward_mod``, absolute η). A tuple: a
     *bounded* method, which uses ``TransferConfig.correction`` with these ``(field, value)`` overrides (its
     ablations): reward-scale Δr, the learner's source filter and the relative η (:mod:`shiftrl.corrections`)."""
 
     graph: tuple[tuple[str, Any], ...] = ()
-    """``(field, value)`` overrides of ``TransferConfig.graph`` for this method (e.g. ``min_evidence``)."""
+    """``(field, value)`` overrides of ``TransferConfig.graph`` for this method (``alpha = 0`` drops eq. 7's
+    intrinsic reward, ``min_evidence`` makes the graph defer)."""
 
     @property
     def needs_classifier(self) -> bool:
@@ -67,9 +66,8 @@ class MethodSpec:
         return None if self.correction is None else replace(base, **dict(self.correction))
 
     def graph_config(self, base: GraphConfig) -> GraphConfig:
-        """This method's graph config: ``base`` with α = 0 if it drops eq. 7's bonus, then its overrides."""
-        cfg = base if self.intrinsic else replace(base, alpha=0.0)
-        return replace(cfg, **dict(self.graph)) if self.graph else cfg
+        """This method's graph config: ``base`` with its overrides."""
+        return replace(base, **dict(self.graph)) if self.graph else base
 
 
 DEFER_EVIDENCE = 5
@@ -83,7 +81,7 @@ METHODS: dict[str, MethodSpec] = {
     "target": MethodSpec(use_source=False, use_target=True, reward_mod=False, collector="policy"),
     "darc": MethodSpec(use_source=True, use_target=True, reward_mod=True, collector="policy"),
     "ours": MethodSpec(use_source=True, use_target=True, reward_mod=True, collector="graph"),
-    "ours-no-intrinsic": MethodSpec(True, True, reward_mod=True, collector="graph", intrinsic=False),
+    "ours-no-intrinsic": MethodSpec(True, True, reward_mod=True, collector="graph", graph=(("alpha", 0.0),)),
     "ours-no-filter": MethodSpec(True, True, reward_mod=True, collector="graph", graph_filter=False),
     "ours-no-reward-mod": MethodSpec(True, True, reward_mod=False, collector="graph"),
     # Bounded uses of the classifiers (beyond the paper; docs/method.md): `TransferConfig.correction`.
