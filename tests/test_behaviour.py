@@ -68,6 +68,25 @@ def test_min_evidence_hands_thinly_evidenced_states_to_the_fallback() -> None:
     assert policy.hit_rate == 0.5
 
 
+@pytest.mark.parametrize(("fresh", "expected"), [(False, 0), (True, 1)])
+def test_backup_before_acting_does_not_bump_on_a_stale_value(fresh: bool, expected: int) -> None:
+    # s0: a0 bumps (self-loop, -0.1), a1 leaves for s1; s1's count bonus was collected after the solve, so the
+    # stored Q(s0, a0) is stale and above Q(s0, a1). A fresh exact backup shows the bump for what it is.
+    g = graph_of(
+        [(0, 0, -0.1, 0, False), (0, 1, 0.0, 1, True)],
+        alpha=1.0,
+        self_loop_bonus=False,
+        exact_self_loops=True,
+        backup_before_acting=fresh,
+    )
+    for _ in range(98):
+        g.add(2, 0, 0.0, 1, True)
+    g.update_pairs(np.array([0]), np.array([1]))
+    assert g.q_values(0)[0] > g.q_values(0)[1]
+    policy = GraphBehaviourPolicy(g, None, Recorder(3), np.random.default_rng(0))
+    assert policy(obs(0))[0] == expected
+
+
 def test_the_same_seed_gives_the_same_actions() -> None:
     g = graph_of([(0, a, 1.0, 1, True) for a in range(4)])
     runs = [GraphBehaviourPolicy(g, None, Recorder(0), np.random.default_rng(3))(obs(*[0] * 50)) for _ in range(2)]

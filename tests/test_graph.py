@@ -26,6 +26,7 @@ from shiftrl.graph import (
     empirical_dynamics_target_first,
     intrinsic_reward,
     pair_evidence,
+    self_loop_backup,
     state_values,
     state_values_untried,
 )
@@ -360,6 +361,84 @@ def test_target_counts_override_source_counts_through_a_closed_door(override: bo
     assert ep.q_values(0)[0] == pytest.approx(expected, rel=1e-12)
 
 
+def test_self_loop_backup_by_hand() -> None:
+    # State 0: a bump (c = -0.1, p = 1) beside a better action (M = 2): V* = 2, Q = -0.1 + 0.9 · 2 = 1.7.
+    # State 1: the bump is all there is (M = -inf): V* = -0.1 / (1 - 0.9) = -1 = Q, bumping forever.
+    # State 2: staying pays (c = 1, p = 0.5, M = 0): V* = Q = 1 / (1 - 0.45) = 1.8181…
+    # State 3: a corner, two bumps (-0.1, -0.2) beside M = 3: Q = 2.6, 2.5.
+    # State 4: two bumps and nothing else: V* = max(-1, -2) = -1, Q = -1, -0.2 + 0.9 · (-1) = -1.1.
+    c = np.array([-0.1, -0.1, 1.0, -0.1, -0.2, -0.1, -0.2])
+    p = np.array([1.0, 1.0, 0.5, 1.0, 1.0, 1.0, 1.0])
+    owner = np.array([0, 1, 2, 3, 3, 4, 4])
+    m = np.array([2.0, -np.inf, 0.0, 3.0, -np.inf])
+    q = self_loop_backup(c, p, owner, m, 0.9)
+    np.testing.assert_allclose(q, [1.7, -1.0, 1 / 0.55, 2.6, 2.5, -1.0, -1.1], rtol=0, atol=1e-12)
+    # It solves each state's equations: V = max(M, max_l Q_l), Q_l = c_l + γ p_l V.
+    v = m.copy()
+    np.maximum.at(v, owner, q)
+    np.testing.assert_allclose(q, c + 0.9 * p * v[owner], rtol=0, atol=1e-12)
+
+
+# s0: a0 bumps into a wall (s0 → s0, -0.1, no bonus), a1 leaves into s1 (terminal, reward 0, count bonus α r_int).
+STALE: list[Transition] = [(0, 0, -0.1, 0, False), (0, 1, 0.0, 1, True)]
+
+
+def stale_graph(**config: object) -> TransitionGraph:
+    """After a solve, s1's count bonus is collected (98 more arrivals) and only a1 is backed up: Q(s0, a0) keeps
+    the value it had while a1 was worth 0.707, so the bump looks best at s0."""
+    g = build(STALE, GraphConfig(alpha=1.0, gamma=0.9, self_loop_bonus=False, solve_tol=1e-13, **config))  # type: ignore[arg-type]
+    g.solve()
+    # N(s1) = 1 of 2 arrivals: r_int(s1) = √2 / 2; Q(s0, a0) = -0.1 + 0.9 · V(s0) with V(s0) = Q(s0, a1).
+    assert g.q_values(0) == {0: pytest.approx(-0.1 + 0.9 * math.sqrt(2) / 2), 1: pytest.approx(math.sqrt(2) / 2)}
+    for _ in range(98):
+        g.add(2, 0, 0.0, 1, True)
+    g.update_pairs(np.array([0]), np.array([1]))  # N(s1) = 99 of 100: r_int(s1) = 10 / 100
+    assert g.q_values(0) == {0: pytest.approx(0.5364, abs=1e-4), 1: pytest.approx(0.1)}
+    return g
+
+
+@pytest.mark.parametrize("path", ["pairs", "episode"])
+def test_exact_self_loops_leave_a_stale_bump_after_one_update(path: str) -> None:
+    def bump(g: TransitionGraph) -> float:
+        if path == "pairs":
+            g.update_pairs(np.array([0]), np.array([0]))
+        else:
+            g.update_episode(np.array([0, 0]), np.array([1, 0]))  # reverse sweep: the bump, then a1
+        return g.q_values(0)[0]
+
+    printed = stale_graph()
+    # As printed, the bump backs up from its own stale V(s0): 0.5364 → -0.1 + 0.9 · 0.5364, still above Q(a1).
+    assert bump(printed) == pytest.approx(-0.1 + 0.9 * 0.53640, abs=1e-4)
+    actions, _ = printed.greedy_actions(np.array([0]), np.random.default_rng(0))
+    assert actions[0] == 0
+    exact = stale_graph(exact_self_loops=True)
+    assert bump(exact) == pytest.approx(-0.1 + 0.9 * 0.1)  # from V_o = Q(s0, a1) = 0.1: below it, so a1 is next
+    actions, _ = exact.greedy_actions(np.array([0]), np.random.default_rng(0))
+    assert actions[0] == 1
+
+
+def test_exact_self_loops_keep_eq8s_fixed_point() -> None:
+    # The known MDP has a bad self-loop at s0 and a cycle through s1; repeated exact backups converge to solve()'s Q.
+    solved = build(KNOWN_MDP, GraphConfig(alpha=0.0, gamma=GAMMA, solve_tol=1e-13))
+    solved.solve()
+    for untried in (None, -20.0):
+        g = build(KNOWN_MDP, GraphConfig(alpha=0.0, gamma=GAMMA, exact_self_loops=True, untried_value=untried))
+        keys = np.array([k for k, _ in all_q(solved)], dtype=np.int64)
+        acts = np.array([a for _, a in all_q(solved)], dtype=np.int64)
+        for _ in range(400):
+            g.update_pairs(keys, acts)
+        reference = build(KNOWN_MDP, GraphConfig(alpha=0.0, gamma=GAMMA, untried_value=untried, solve_tol=1e-13))
+        reference.solve()
+        for sa, value in all_q(reference).items():
+            assert all_q(g)[sa] == pytest.approx(value, abs=1e-9), (untried, sa)
+
+
+def test_backup_vertices_backs_up_every_recorded_action_at_known_keys() -> None:
+    g = stale_graph(exact_self_loops=True)
+    g.backup_vertices(np.array([0, 0, 42]))  # duplicates and unknown keys are fine
+    assert g.q_values(0) == {0: pytest.approx(-0.1 + 0.9 * 0.1), 1: pytest.approx(0.1)}
+
+
 def test_leaf_value_is_bootstrapped_from_vertices_without_actions() -> None:
     g = build([(0, 0, 1.0, 1, False)], GraphConfig(alpha=0.0, gamma=0.5, leaf_value=4.0))
     g.solve()
@@ -587,6 +666,8 @@ def test_add_many_rejects_bad_input() -> None:
         ("min_evidence", 0),
         ("min_evidence", True),
         ("min_evidence", 2.0),
+        ("exact_self_loops", 1),
+        ("backup_before_acting", "yes"),
     ],
 )
 def test_config_validation(field: str, value: object) -> None:

@@ -12,7 +12,7 @@ from shiftrl.corrections import CorrectionConfig, top_fraction_mask
 from shiftrl.data import TransitionDataset
 from shiftrl.envs.gridworld import GridWorld
 from shiftrl.experiments.gridworld import PRESETS, make_source_data, make_target_data, run_gridworld
-from shiftrl.graph import GraphConfig
+from shiftrl.graph import SAFE_COLLECTION, GraphConfig
 from shiftrl.transfer import (
     DEFER_EVIDENCE,
     METHODS,
@@ -134,6 +134,13 @@ def test_bounded_methods_use_the_correction_config() -> None:
     assert defer.graph_config(graph) == replace(graph, min_evidence=DEFER_EVIDENCE) and DEFER_EVIDENCE > 1
     assert METHODS["ours-filtered"].graph_config(graph) is graph
     assert METHODS["ours-no-intrinsic"].graph_config(graph) == replace(graph, alpha=0.0)
+    safe = replace(graph, **SAFE_COLLECTION)  # type: ignore[arg-type]
+    assert METHODS["ours-printed-graph"].graph_config(safe) == graph  # every remedy undone: GraphConfig() as printed
+    assert METHODS["ours-no-untried"].graph_config(safe) == replace(safe, untried_value=None)
+    assert METHODS["ours-loop-bonus"].graph_config(safe) == replace(safe, self_loop_bonus=True)
+    assert METHODS["ours-stale-loops"].graph_config(safe) == replace(
+        safe, exact_self_loops=False, backup_before_acting=False
+    )
     data = compose_training_data(
         METHODS["ours-filtered"],
         tiny(6, 1.0),

@@ -159,6 +159,8 @@ class GraphBehaviourPolicy:
             raise ValueError("GraphBehaviourPolicy: expected a batch of observations (B, ...), got a scalar")
         b = len(obs)
         keys = self._keys(obs)
+        if self.graph.config.backup_before_acting and self.config.learn_online:
+            self.graph.backup_vertices(keys)  # act on fresh values (GraphConfig.backup_before_acting)
         greedy, found = self.graph.greedy_actions(keys, self.rng)
         if self.graph.config.untried_value is not None and found.any():
             # Steps on which the graph chose an action it had never recorded there (GraphConfig.untried_value).

@@ -76,6 +76,15 @@ at least 5 transitions. Chosen on the quick highway preset (seed 0's collection:
 3–5 times as often per step as the rest) and checked on the gridworld paper layout (docs/results_highway.md,
 Session 6); a count, so the same value serves both experiments."""
 
+PRINTED_GRAPH: tuple[tuple[str, object], ...] = (
+    ("untried_value", None),
+    ("self_loop_bonus", True),
+    ("exact_self_loops", False),
+    ("backup_before_acting", False),
+)
+"""The graph overrides of ``ours-printed-graph``: eq. 7, eq. 8 and Algorithm 1 as printed (the inverse of
+``shiftrl.graph.SAFE_COLLECTION``); ``ours-stale-loops`` takes its last two."""
+
 METHODS: dict[str, MethodSpec] = {
     "source": MethodSpec(use_source=True, use_target=False, reward_mod=False, collector="none"),
     "target": MethodSpec(use_source=False, use_target=True, reward_mod=False, collector="policy"),
@@ -84,6 +93,12 @@ METHODS: dict[str, MethodSpec] = {
     "ours-no-intrinsic": MethodSpec(True, True, reward_mod=True, collector="graph", graph=(("alpha", 0.0),)),
     "ours-no-filter": MethodSpec(True, True, reward_mod=True, collector="graph", graph_filter=False),
     "ours-no-reward-mod": MethodSpec(True, True, reward_mod=False, collector="graph"),
+    # The safe-collection remedies (GraphConfig, docs/method.md "Safe collection") undone, together and one by one;
+    # where a preset keeps eq. 7-8 and Algorithm 1 as printed (highway), these equal ours.
+    "ours-printed-graph": MethodSpec(True, True, reward_mod=True, collector="graph", graph=PRINTED_GRAPH),
+    "ours-no-untried": MethodSpec(True, True, reward_mod=True, collector="graph", graph=(("untried_value", None),)),
+    "ours-loop-bonus": MethodSpec(True, True, reward_mod=True, collector="graph", graph=(("self_loop_bonus", True),)),
+    "ours-stale-loops": MethodSpec(True, True, reward_mod=True, collector="graph", graph=PRINTED_GRAPH[2:]),
     # Bounded uses of the classifiers (beyond the paper; docs/method.md): `TransferConfig.correction`.
     "ours-filtered": MethodSpec(True, True, reward_mod=True, collector="graph", correction=()),
     "ours-filtered-no-filter": MethodSpec(
@@ -116,9 +131,10 @@ class TransferConfig:
     """Budgets and parts of one Algorithm 2 run. Every method of a comparison uses the same values."""
 
     method: str = "ours"
-    """One of: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod, ours-filtered,
-    ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
-    ours-filtered-absolute-eta, darc-filtered, ours-filtered-defer."""
+    """One of: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod,
+    ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-filtered, ours-filtered-no-filter,
+    ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped, ours-filtered-absolute-eta, darc-filtered,
+    ours-filtered-defer."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000

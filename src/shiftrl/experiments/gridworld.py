@@ -41,7 +41,7 @@ from shiftrl.envs.gridworld import (
 )
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
-from shiftrl.graph import GraphConfig
+from shiftrl.graph import SAFE_COLLECTION, GraphConfig
 from shiftrl.learners import AWACConfig
 from shiftrl.transfer import TransferConfig, run_transfer
 
@@ -250,8 +250,9 @@ transitions got Δr > 0.1 with the symmetric clip, and DARC's final policy oscil
 
 def _preset(**transfer: Any) -> TransferConfig:
     # The gridworld is tabular: identity keys for φ, and 2×64 AWAC networks (a one-hot of ≤ 144 cells; the paper
-    # specifies 2×256 only for highway). Shared by every method of a sweep.
-    transfer.setdefault("graph", GraphConfig(embedding="identity"))
+    # specifies 2×256 only for highway). Shared by every method of a sweep. The graph collects with the
+    # safe-collection remedies (ours-printed-graph is Algorithm 1 as printed): chosen on every shipped layout.
+    transfer.setdefault("graph", GraphConfig(embedding="identity", **SAFE_COLLECTION))  # type: ignore[arg-type]
     transfer.setdefault("awac", AWACConfig(hidden_sizes=(64, 64)))
     transfer.setdefault("classifier", GRID_CLASSIFIER)
     transfer.setdefault("initial_learner_steps", 3000)

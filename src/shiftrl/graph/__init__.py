@@ -24,7 +24,9 @@ Pure functions, one per equation:
 * :func:`intrinsic_reward` — eq. 7, ``r_int = √(Σ_s N(s)) / (1 + N(s))``;
 * :func:`bellman_backup` — eq. 8, ``Q(s,a) = Σ_s' p̂ [r̂ + γ · V(s')]`` with no bootstrap through terminal edges;
 * :func:`state_values` — the ``max_{a': β(a'|s') > 0} Q(s', a')`` of eq. 8;
-* :func:`state_values_untried` — that max with untried actions at the prior ``GraphConfig.untried_value``.
+* :func:`state_values_untried` — that max with untried actions at the prior ``GraphConfig.untried_value``;
+* :func:`self_loop_backup` — eq. 8 solved exactly for a pair that loops back to its own state
+  (``GraphConfig.exact_self_loops``).
 
 :class:`TransitionGraph` stores everything in growable numpy columns (amortised O(1) ``add``, vectorised
 ``add_many``) and offers three ways to run eq. 8: :meth:`~TransitionGraph.solve` (full synchronous sweeps as one
@@ -36,7 +38,7 @@ observation batches to int64 keys; :class:`ActionEmbedding` K-bins continuous ac
 similar actions and states") and maps a chosen key back to a real action (the mean data action of that bin).
 """
 
-from shiftrl.graph.config import BinsStrategy, GraphConfig
+from shiftrl.graph.config import SAFE_COLLECTION, BinsStrategy, GraphConfig
 from shiftrl.graph.embeddings import (
     ActionEmbedding,
     CallableEmbedding,
@@ -53,12 +55,14 @@ from shiftrl.graph.equations import (
     empirical_dynamics_target_first,
     intrinsic_reward,
     pair_evidence,
+    self_loop_backup,
     state_values,
     state_values_untried,
 )
 from shiftrl.graph.transition_graph import GraphBuildInfo, SupportsProbTarget, TransitionGraph
 
 __all__ = [
+    "SAFE_COLLECTION",
     "ActionEmbedding",
     "BinsStrategy",
     "CallableEmbedding",
@@ -77,6 +81,7 @@ __all__ = [
     "make_action_embedding",
     "make_embedding",
     "pair_evidence",
+    "self_loop_backup",
     "state_values",
     "state_values_untried",
 ]

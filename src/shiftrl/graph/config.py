@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-__all__ = ["BinsStrategy", "GraphConfig"]
+__all__ = ["SAFE_COLLECTION", "BinsStrategy", "GraphConfig"]
 
 BinsStrategy = Literal["uniform", "quantile", "kmeans"]
 """scikit-learn KBinsDiscretizer strategies."""
@@ -66,6 +66,23 @@ class GraphConfig:
     docs/results_highway.md, Session 6). Value iteration is unchanged; only who acts changes. An untried action
     chosen through untried_value is exempt: that is a deliberate try, not a noisy estimate."""
 
+    exact_self_loops: bool = False
+    """How the incremental updates of eq. 8 (the step's pair, the sampled batch of Algorithm 1 line 23, the
+    episode's reverse sweep) back up a pair with an edge back to its own state. False (the default): the plain
+    backup as printed, ``Q ← Σ p̂ [r̂ + γ V(s')]`` with the stored ``V(s) = max Q``. True: that pair's own equation
+    solved exactly given the state's other actions (:func:`~shiftrl.graph.self_loop_backup`); the full solve and
+    its fixed point are unchanged. Why: when the count bonus of the cells around a wall is used up, the stored
+    ``V(s)`` is the stale value of the bump itself, and the plain backup lowers it by only ~1% per bump, so the
+    greedy graph bumps 5–10 times in a row before moving on (gridworld paper layout, seed 3: 115 collisions, all of
+    them at target-confirmed self-loops; docs/results.md, issue 14)."""
+
+    backup_before_acting: bool = False
+    """Back up the recorded actions of each state the graph is about to act at (eq. 8, with
+    ``exact_self_loops`` if set) just before the greedy choice of Algorithm 1 line 17. False (the default):
+    act on the stored Q, as printed. True: act on Q one backup fresher; a pair whose successors' values fell since
+    its last update (the count bonus there was collected meanwhile) is not chosen on its stale value. Costs one
+    batch backup of a handful of pairs per step."""
+
     sampled_batch_size: int = 64
     """(s, a) pairs drawn uniformly (with replacement) for the per-step sampled update (Algorithm 1, line 23)."""
 
@@ -108,6 +125,8 @@ class GraphConfig:
             ("gamma", 0.0 <= self.gamma < 1.0, "a discount in [0, 1)"),
             ("target_overrides_source", isinstance(self.target_overrides_source, bool), "a bool"),
             ("self_loop_bonus", isinstance(self.self_loop_bonus, bool), "a bool"),
+            ("exact_self_loops", isinstance(self.exact_self_loops, bool), "a bool"),
+            ("backup_before_acting", isinstance(self.backup_before_acting, bool), "a bool"),
             ("leaf_value", math.isfinite(self.leaf_value), "a finite value"),
             (
                 "untried_value",
@@ -143,3 +162,17 @@ class GraphConfig:
                 )
             if len(set(self.bins_features)) != len(self.bins_features):
                 raise ValueError(f"GraphConfig.bins_features: indices repeat in {self.bins_features!r}")
+
+
+SAFE_COLLECTION: dict[str, object] = {
+    "untried_value": 0.0,
+    "self_loop_bonus": False,
+    "exact_self_loops": True,
+    "backup_before_acting": True,
+}
+"""The safe-collection remedies of docs/method.md as :class:`GraphConfig` overrides (``replace(cfg, **SAFE_COLLECTION)``).
+
+The gridworld presets use them (chosen on the shipped layouts paper, detour, disjoint and maze: docs/results.md,
+issue 14). ``GraphConfig()`` itself keeps eq. 7, eq. 8 and Algorithm 1 as printed, so that a stored config that
+predates a field means what it meant when it ran; the highway presets keep them as printed too, because the
+remedies were not measured there (docs/results_highway.md)."""

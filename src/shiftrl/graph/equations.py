@@ -8,6 +8,8 @@
 * :func:`state_values` — the ``max_{a': β(a'|s') > 0} Q(s', a')`` of eq. 8, as printed;
 * :func:`state_values_untried` — that max with untried actions valued by a stated prior
   (``GraphConfig.untried_value``, the remedy of docs/method.md "Safe collection");
+* :func:`self_loop_backup` — eq. 8 for the pairs that loop back to their own state, solved exactly given the
+  state's other actions (``GraphConfig.exact_self_loops``; the same fixed point as eq. 8);
 * :func:`pair_evidence` — how many transitions eq. 6's ``p̂(·|s,a)`` rests on, which the greedy choice of
   Algorithm 1 line 17 may require to be large enough (``GraphConfig.min_evidence``, a departure).
 
@@ -27,6 +29,7 @@ __all__ = [
     "empirical_dynamics_target_first",
     "intrinsic_reward",
     "pair_evidence",
+    "self_loop_backup",
     "state_values",
     "state_values_untried",
 ]
@@ -154,6 +157,42 @@ def bellman_backup(
     bootstrap = np.where(edge_terminal, 0.0, next_values[edge_dst])  # (E,)
     target = edge_reward + gamma * bootstrap
     out: np.ndarray = np.bincount(edge_sa, weights=edge_prob * target, minlength=n_sa)
+    return out
+
+
+def self_loop_backup(
+    base: np.ndarray, p_self: np.ndarray, owner: np.ndarray, other_value: np.ndarray, gamma: float
+) -> np.ndarray:
+    """Eq. 8 for the pairs of a state that loop back to it, solved exactly given the state's other actions.
+
+    Split eq. 8 at the self-loops: a pair ``l`` with ``p̂(s|s,l) = p_l > 0`` has ``Q_l = c_l + γ p_l V(s)``, where
+    ``c_l = Σ_{s' ≠ s} p̂ [r̂ + γ V(s')] + p_l r̂(s,l,s)`` (terminal edges contribute their reward only), and
+    ``V(s) = max(M, max_l Q_l)`` with ``M`` the best of the actions at ``s`` that do not loop. The unique solution
+    of these equations is
+
+        V*(s) = max(M, max_l c_l / (1 − γ p_l)),   Q_l = c_l + γ p_l V*(s).
+
+    (If ``M`` is the max, no ``Q_l`` exceeds it; if a loop ``k`` is, ``V* = c_k / (1 − γ p_k)``, staying forever.)
+    A plain backup with the stored ``V(s)`` instead lowers a stale self-loop value by only a factor ``γ p_l`` per
+    update, so a greedy policy repeats a bump into a wall until that decay brings it below ``M`` (docs/method.md,
+    "Safe collection"). Both have eq. 8's fixed point.
+
+    Args:
+        base: ``(L,)`` ``c_l`` of each looping pair.
+        p_self: ``(L,)`` ``p_l`` in ``(0, 1]``: ``p̂`` of its non-terminal edges back to its own state.
+        owner: ``(L,)`` index into ``other_value`` of each pair's state.
+        other_value: ``(S,)`` ``M`` of each state: the max of ``Q`` over its actions that do not loop (and of the
+            untried prior where one applies), ``−inf`` where there is none.
+        gamma: discount γ < 1.
+
+    Returns:
+        ``(L,)`` float64 ``Q_l``.
+    """
+    c = np.asarray(base, dtype=np.float64)
+    ps = np.asarray(p_self, dtype=np.float64)
+    v_star = np.array(other_value, dtype=np.float64)
+    np.maximum.at(v_star, owner, c / (1.0 - gamma * ps))  # (S,) V*(s)
+    out: np.ndarray = c + gamma * ps * v_star[owner]
     return out
 
 

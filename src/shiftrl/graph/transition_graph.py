@@ -37,6 +37,7 @@ from shiftrl.graph.equations import (
     empirical_dynamics_target_first,
     intrinsic_reward,
     pair_evidence,
+    self_loop_backup,
     state_values,
     state_values_untried,
 )
@@ -458,8 +459,47 @@ class TransitionGraph:
         out: np.ndarray = np.where(n_recorded < self._actions.n, u, -np.inf)
         return out
 
+    def _loop_parts(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(c, p_self)`` of :func:`self_loop_backup` for ``pairs``: eq. 8 with their non-terminal edges back to
+        their own vertex left out of the bootstrap, and those edges' total ``p̂`` (0 for a pair that does not loop)."""
+        owner, edges = self._pair_edges.children(pairs)
+        prob = self._edge_probs(edges, pairs[owner])  # eq. 6 on the gathered edges
+        dst, term = self._e_dst.data[edges], self._e_term.data[edges]
+        loop = ~term & (dst == self._sa_vertex.data[pairs[owner]])
+        base = bellman_backup(
+            self._v_value.data, owner, dst, prob, self._edge_rewards(edges), term | loop, self.config.gamma, len(pairs)
+        )
+        return base, np.bincount(owner, weights=prob * loop, minlength=len(pairs))
+
+    def _solve_loops(self, vertices: np.ndarray) -> None:
+        """``GraphConfig.exact_self_loops``: every looping pair at ``vertices`` (unique int64) set by
+        :func:`self_loop_backup` from the stored ``Q`` of the vertex's other actions; ``V`` is refreshed after."""
+        owner, pairs = self._vertex_pairs.children(vertices)
+        base, p_self = self._loop_parts(pairs)
+        loops = p_self > 0
+        others = np.full(len(vertices), -np.inf)
+        np.maximum.at(others, owner[~loops], self._q.data[pairs[~loops]])
+        floor = self._untried_floor(np.bincount(owner, minlength=len(vertices)))
+        if floor is not None:
+            others = np.maximum(others, floor)
+        self._q.data[pairs[loops]] = self_loop_backup(
+            base[loops], p_self[loops], owner[loops], others, self.config.gamma
+        )
+
     def _backup_pairs(self, pairs: np.ndarray) -> None:
-        """One synchronous eq. 8 backup of ``pairs`` (unique int64), then their vertices' ``V``."""
+        """One synchronous eq. 8 backup of ``pairs`` (unique int64), then their vertices' ``V``.
+
+        With ``GraphConfig.exact_self_loops`` the pairs that loop are solved after the others, together with the
+        looping pairs of the same vertices (:meth:`_solve_loops`), so they see their siblings' new values.
+        """
+        if self.config.exact_self_loops:
+            base, p_self = self._loop_parts(pairs)
+            straight = p_self == 0
+            self._q.data[pairs[straight]] = base[straight]
+            if not straight.all():
+                self._solve_loops(np.unique(self._sa_vertex.data[pairs[~straight]]))
+            self._refresh_values(np.unique(self._sa_vertex.data[pairs]))
+            return
         owner, edges = self._pair_edges.children(pairs)
         prob = self._edge_probs(edges, pairs[owner])  # eq. 6 on the gathered edges
         q = bellman_backup(
@@ -474,6 +514,16 @@ class TransitionGraph:
         )
         self._q.data[pairs] = q
         self._refresh_values(np.unique(self._sa_vertex.data[pairs]))
+
+    def backup_vertices(self, keys: np.ndarray) -> None:
+        """One synchronous eq. 8 backup of every recorded action at the given keys' vertices (unknown keys are
+        skipped) — ``GraphConfig.backup_before_acting`` calls it just before the greedy choice."""
+        v = self._vertices.lookup(_as_int64("keys", keys))
+        v = np.unique(v[v >= 0])
+        if v.size:
+            _, pairs = self._vertex_pairs.children(v)
+            if pairs.size:
+                self._backup_pairs(pairs)
 
     def _pair_ids(self, keys: np.ndarray, actions: np.ndarray) -> np.ndarray:
         k, a, sa = self._lookup_pairs(keys, actions)
@@ -605,10 +655,19 @@ class TransitionGraph:
         floor = self._untried_floor(np.diff(vbounds))
         floors = np.full(len(verts), -np.inf) if floor is None else floor
         q, values = self._q.data, self._v_value.data
+        exact = self.config.exact_self_loops
+        if exact:
+            # Self-loop edges are solved by _solve_loops (see _backup_pairs); they do not bootstrap here.
+            loop = (boot > 0) & (dst == self._sa_vertex.data[uniq[owner]])
+            loops = np.bincount(owner, weights=loop, minlength=len(uniq)) > 0  # (len(uniq),) pair loops
+            boot = np.where(loop, 0.0, boot)
         for j in inv[::-1].tolist():
             lo, hi = bounds[j], bounds[j + 1]
-            q[uniq[j]] = float(np.sum(prob[lo:hi] * (reward[lo:hi] + boot[lo:hi] * values[dst[lo:hi]])))
             w = vinv[j]
+            if exact and loops[j]:
+                self._solve_loops(verts[w : w + 1])
+            else:
+                q[uniq[j]] = float(np.sum(prob[lo:hi] * (reward[lo:hi] + boot[lo:hi] * values[dst[lo:hi]])))
             values[verts[w]] = max(q[vpairs[vbounds[w] : vbounds[w + 1]]].max(), floors[w])
 
     # ---------------------------------------------------------------- construction from data
