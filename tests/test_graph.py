@@ -32,6 +32,8 @@ from shiftrl.graph import (
 )
 from shiftrl.graph.embeddings import _mix64
 
+replace_config = dataclasses.replace
+
 Transition = tuple[int, int, float, int, bool]  # (key, action, reward, next_key, terminal)
 
 
@@ -554,6 +556,36 @@ def test_solve_equals_python_reference(
             batched.update_pairs(keys, actions)
     for sa, value in expected.items():
         assert all_q(batched)[sa] == pytest.approx(value, rel=1e-9, abs=1e-9), sa
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    tagged=st.lists(st.tuples(transition_items, st.booleans()), min_size=1, max_size=30),
+    gamma=st.floats(0.0, 0.7),
+    untried=st.sampled_from([None, 0.0, -3.0]),
+    episode=st.booleans(),
+)
+def test_exact_self_loop_updates_reach_eq8s_fixed_point(
+    tagged: list[tuple[Transition, bool]], gamma: float, untried: float | None, episode: bool
+) -> None:
+    # exact_self_loops changes the path of the incremental updates, never where they converge: repeated batch
+    # backups (or reverse sweeps) of every pair reach solve()'s Q (γ ≤ 0.7: 0.7^150 ≈ 1e-23).
+    transitions = [tr for tr, _ in tagged]
+    targets = [is_target for _, is_target in tagged]
+    config = GraphConfig(alpha=0.3, gamma=gamma, untried_value=untried, exact_self_loops=True)
+    solved = build(transitions, replace_config(config, exact_self_loops=False), targets)
+    solved.solve(tol=0.0, max_sweeps=2000)
+    g = build(transitions, config, targets)
+    keys, actions = (np.array(c, dtype=np.int64) for c in zip(*all_q(solved), strict=True))
+    for _ in range(150):
+        if episode:
+            g.update_episode(keys, actions)
+        else:
+            g.update_pairs(keys, actions)
+    expected, got = all_q(solved), all_q(g)
+    assert got.keys() == expected.keys()
+    for sa, value in expected.items():
+        assert got[sa] == pytest.approx(value, rel=1e-9, abs=1e-9), sa
 
 
 @settings(max_examples=30, deadline=None)

@@ -659,7 +659,7 @@ class TransitionGraph:
         if exact:
             # Self-loop edges are solved by _solve_loops (see _backup_pairs); they do not bootstrap here.
             loop = (boot > 0) & (dst == self._sa_vertex.data[uniq[owner]])
-            loops = np.bincount(owner, weights=loop, minlength=len(uniq)) > 0  # (len(uniq),) pair loops
+            loops = np.bincount(owner, weights=prob * loop, minlength=len(uniq)) > 0  # (len(uniq),) p_self > 0
             boot = np.where(loop, 0.0, boot)
         for j in inv[::-1].tolist():
             lo, hi = bounds[j], bounds[j + 1]
