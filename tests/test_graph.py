@@ -743,6 +743,23 @@ def test_kbins_overflowing_cells_fall_back_to_a_stable_mix() -> None:
     assert _mix64(np.array([[1, 2]]))[0] != _mix64(np.array([[2, 1]]))[0]
 
 
+@settings(max_examples=30, deadline=None)
+@given(rows=st.lists(st.lists(st.integers(-3, 3), min_size=4, max_size=4), min_size=1, max_size=300))
+def test_identity_key_cache_gives_the_mixed_keys(rows: list[list[int]]) -> None:
+    # Small batches go through the per-row cache, large ones through _mix64 directly: the keys must not differ,
+    # nor depend on what was cached before (a repeat, a pickled copy with an empty cache).
+    import pickle
+
+    x = np.array(rows, dtype=np.float64)
+    emb = IdentityEmbedding().fit(x)
+    expected = _mix64(x.astype(np.int64))
+    np.testing.assert_array_equal(emb.keys(x), expected)
+    np.testing.assert_array_equal(np.concatenate([emb.keys(x[i : i + 1]) for i in range(len(x))]), expected)
+    copy = pickle.loads(pickle.dumps(emb))
+    assert copy._cache == {} and copy.n_features == 4
+    np.testing.assert_array_equal(copy.keys(x[::-1]), expected[::-1])
+
+
 def test_identity_and_callable_embeddings() -> None:
     ident = IdentityEmbedding().fit(np.array([[3.0], [4.0]]))
     np.testing.assert_array_equal(ident.keys(np.array([[3.0], [-7.0]])), [3, -7])

@@ -5,8 +5,8 @@ The graph ``G = (V, E)`` of eq. 5 has one vertex per state key ``φ(s)`` and one
 that came from the target domain, and the summed environment reward; each vertex keeps ``N(s)`` and the greedy
 value ``V(s) = max_{a seen at s} Q(s, a)``; each state-action pair ``(s, a)`` that the data took keeps ``Q(s, a)``.
 Actions never taken at ``s`` have no entry at all, which is the ``a': β_source(a'|s') > 0`` constraint of eq. 8 —
-as printed they are never chosen and never bootstrapped from; ``GraphConfig.untried_value`` (the default remedy,
-docs/method.md "Safe collection") values them by a stated prior instead.
+as printed they are never chosen and never bootstrapped from; ``GraphConfig.untried_value`` (a remedy the gridworld
+presets use, docs/method.md "Safe collection") values them by a stated prior instead.
 
 One file per concept:
 

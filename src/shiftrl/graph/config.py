@@ -35,8 +35,8 @@ class GraphConfig:
 
     self_loop_bonus: bool = True
     """Pay eq. 7's count bonus also on edges with φ(s') = φ(s) (True, the default: eq. 7 as printed). False: a
-    transition that stays where it is — a collision that changes nothing — earns no novelty (issue 14's remedy;
-    it becomes the default once the sweep over every shipped layout supports it). Why: value iteration
+    transition that stays where it is — a collision that changes nothing — earns no novelty (issue 14's remedy,
+    part of :data:`SAFE_COLLECTION`, which the gridworld presets use). Why: value iteration
     turns the bonus of a rarely visited state s into ≈ α·r_int(s)/(1 − γ) for an action that loops at s
     (bumping into a wall), so the greedy graph policy repeats the bump until the count catches up (gridworld paper
     preset, ours: 54.2 → 32.4 collisions, same score; highway quick: within seed noise — docs/results*.md)."""
@@ -49,7 +49,8 @@ class GraphConfig:
     """Q of an action that the graph knows (recorded at some vertex) but that was never taken at this vertex: an
     edge to an unknown outcome, with this stated prior as its value, entering eq. 8's max and the greedy choice
     (ties go to recorded actions). None (the default): eq. 8 as printed (max over recorded actions only; an
-    untried action is never chosen) — until the sweep over every shipped layout supports the remedy (0.0). Why: when the only recorded action at a state bumps into a wall, eq. 8 as printed repeats it
+    untried action is never chosen); 0.0 in :data:`SAFE_COLLECTION`, which the gridworld presets use. Why: when
+    the only recorded action at a state bumps into a wall, eq. 8 as printed repeats it
     until the episode ends (maze seed 1: 3,045 collisions at one cell); with a prior, the graph tries another
     action once every recorded one is worth less, and each untried (s, a) can be tried at most once before it is
     recorded. 0 is the paper's initial Q and the leaf_value default: an unknown outcome is valued like a state the

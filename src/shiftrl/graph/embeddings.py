@@ -99,8 +99,26 @@ class IdentityEmbedding:
     Non-integral values are an error — K-bins them instead.
     """
 
+    _CACHE_ROWS = 256
+    """Batches up to this size (the behaviour policy's per-step calls) look their rows up in a cache of keys
+    already mixed; larger ones (whole datasets) are mixed directly. :func:`_mix64` costs a handful of numpy calls
+    per *feature*, ~1.3 ms for one 100-cell one-hot row and ~9 ms for the 693 cells of ``comb`` — most of a
+    gridworld collection step before the cache (profiled, session 7). The keys are the same either way."""
+
+    _CACHE_LIMIT = 1 << 20
+    """The cache is emptied when it holds more rows than this (it only ever saves time)."""
+
     def __init__(self) -> None:
         self.n_features: int | None = None
+        self._cache: dict[bytes, int] = {}
+
+    def __getstate__(self) -> dict[str, object]:
+        # Copies sent to worker processes start with an empty cache.
+        return {"n_features": self.n_features}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.n_features = state["n_features"]  # type: ignore[assignment]
+        self._cache = {}
 
     def fit(self, observations: np.ndarray) -> IdentityEmbedding:
         """Record the feature count (checked by later :meth:`keys` calls); there is nothing else to learn."""
@@ -118,7 +136,20 @@ class IdentityEmbedding:
                 "integer features (use KBinsEmbedding for continuous ones)"
             )
         ints = x.astype(np.int64)  # (N, D)
-        out: np.ndarray = ints[:, 0].copy() if ints.shape[1] == 1 else _mix64(ints)
+        if ints.shape[1] == 1:
+            single: np.ndarray = ints[:, 0].copy()
+            return single
+        if len(ints) > self._CACHE_ROWS:
+            return _mix64(ints)
+        rows = [row.tobytes() for row in ints]
+        cache = self._cache
+        missing = [i for i, row in enumerate(rows) if row not in cache]
+        if missing:
+            if len(cache) + len(missing) > self._CACHE_LIMIT:
+                cache.clear()
+            for i, key in zip(missing, _mix64(ints[missing]).tolist(), strict=True):
+                cache[rows[i]] = key
+        out = np.fromiter((cache[row] for row in rows), dtype=np.int64, count=len(rows))
         return out
 
     def state_dict(self) -> dict[str, np.ndarray]:
