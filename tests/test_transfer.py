@@ -134,7 +134,7 @@ def test_bounded_methods_use_the_correction_config() -> None:
     assert defer.graph_config(graph) == replace(graph, min_evidence=DEFER_EVIDENCE) and DEFER_EVIDENCE > 1
     assert METHODS["ours-filtered"].graph_config(graph) is graph
     assert METHODS["ours-no-intrinsic"].graph_config(graph) == replace(graph, alpha=0.0)
-    safe = replace(graph, **SAFE_COLLECTION)  # type: ignore[arg-type]
+    safe = replace(graph, **SAFE_COLLECTION)
     assert METHODS["ours-printed-graph"].graph_config(safe) == graph  # every remedy undone: GraphConfig() as printed
     assert METHODS["ours-no-untried"].graph_config(safe) == replace(safe, untried_value=None)
     assert METHODS["ours-loop-bonus"].graph_config(safe) == replace(safe, self_loop_bonus=True)

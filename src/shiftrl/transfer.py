@@ -21,7 +21,7 @@ from shiftrl.corrections import CorrectionConfig, correct_delta_reward, source_f
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
 from shiftrl.evaluation import evaluate, longest_run, per_thousand
-from shiftrl.graph import ActionEmbedding, Embedding, GraphConfig, TransitionGraph
+from shiftrl.graph import SAFE_COLLECTION, ActionEmbedding, Embedding, GraphConfig, TransitionGraph
 from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
 
 __all__ = [
@@ -76,14 +76,16 @@ at least 5 transitions. Chosen on the quick highway preset (seed 0's collection:
 3–5 times as often per step as the rest) and checked on the gridworld paper layout (docs/results_highway.md,
 Session 6); a count, so the same value serves both experiments."""
 
-PRINTED_GRAPH: tuple[tuple[str, object], ...] = (
-    ("untried_value", None),
-    ("self_loop_bonus", True),
-    ("exact_self_loops", False),
-    ("backup_before_acting", False),
-)
-"""The graph overrides of ``ours-printed-graph``: eq. 7, eq. 8 and Algorithm 1 as printed (the inverse of
-``shiftrl.graph.SAFE_COLLECTION``); ``ours-stale-loops`` takes its last two."""
+
+def _printed(*fields: str) -> tuple[tuple[str, Any], ...]:
+    """Graph overrides that set ``fields`` back to ``GraphConfig()``'s values, i.e. as printed."""
+    printed = GraphConfig()
+    return tuple((name, getattr(printed, name)) for name in fields)
+
+
+PRINTED_GRAPH = _printed(*SAFE_COLLECTION)
+"""The graph overrides of ``ours-printed-graph``: every field of ``shiftrl.graph.SAFE_COLLECTION`` back to
+``GraphConfig()``'s value — eq. 7, eq. 8 and Algorithm 1 as printed."""
 
 METHODS: dict[str, MethodSpec] = {
     "source": MethodSpec(use_source=True, use_target=False, reward_mod=False, collector="none"),
@@ -96,9 +98,11 @@ METHODS: dict[str, MethodSpec] = {
     # The safe-collection remedies (GraphConfig, docs/method.md "Safe collection") undone, together and one by one;
     # where a preset keeps eq. 7-8 and Algorithm 1 as printed (highway), these equal ours.
     "ours-printed-graph": MethodSpec(True, True, reward_mod=True, collector="graph", graph=PRINTED_GRAPH),
-    "ours-no-untried": MethodSpec(True, True, reward_mod=True, collector="graph", graph=(("untried_value", None),)),
-    "ours-loop-bonus": MethodSpec(True, True, reward_mod=True, collector="graph", graph=(("self_loop_bonus", True),)),
-    "ours-stale-loops": MethodSpec(True, True, reward_mod=True, collector="graph", graph=PRINTED_GRAPH[2:]),
+    "ours-no-untried": MethodSpec(True, True, reward_mod=True, collector="graph", graph=_printed("untried_value")),
+    "ours-loop-bonus": MethodSpec(True, True, reward_mod=True, collector="graph", graph=_printed("self_loop_bonus")),
+    "ours-stale-loops": MethodSpec(
+        True, True, reward_mod=True, collector="graph", graph=_printed("exact_self_loops", "backup_before_acting")
+    ),
     # Bounded uses of the classifiers (beyond the paper; docs/method.md): `TransferConfig.correction`.
     "ours-filtered": MethodSpec(True, True, reward_mod=True, collector="graph", correction=()),
     "ours-filtered-no-filter": MethodSpec(

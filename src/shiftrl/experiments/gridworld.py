@@ -252,7 +252,7 @@ def _preset(**transfer: Any) -> TransferConfig:
     # The gridworld is tabular: identity keys for φ, and 2×64 AWAC networks (a one-hot of ≤ 144 cells; the paper
     # specifies 2×256 only for highway). Shared by every method of a sweep. The graph collects with the
     # safe-collection remedies (ours-printed-graph is Algorithm 1 as printed): chosen on every shipped layout.
-    transfer.setdefault("graph", GraphConfig(embedding="identity", **SAFE_COLLECTION))  # type: ignore[arg-type]
+    transfer.setdefault("graph", GraphConfig(embedding="identity", **SAFE_COLLECTION))
     transfer.setdefault("awac", AWACConfig(hidden_sizes=(64, 64)))
     transfer.setdefault("classifier", GRID_CLASSIFIER)
     transfer.setdefault("initial_learner_steps", 3000)

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Literal
+from types import MappingProxyType
+from typing import Any, Literal
 
 __all__ = ["SAFE_COLLECTION", "BinsStrategy", "GraphConfig"]
 
@@ -165,12 +167,14 @@ class GraphConfig:
                 raise ValueError(f"GraphConfig.bins_features: indices repeat in {self.bins_features!r}")
 
 
-SAFE_COLLECTION: dict[str, object] = {
-    "untried_value": 0.0,
-    "self_loop_bonus": False,
-    "exact_self_loops": True,
-    "backup_before_acting": True,
-}
+SAFE_COLLECTION: Mapping[str, Any] = MappingProxyType(
+    {
+        "untried_value": 0.0,
+        "self_loop_bonus": False,
+        "exact_self_loops": True,
+        "backup_before_acting": True,
+    }
+)
 """The safe-collection remedies of docs/method.md as :class:`GraphConfig` overrides (``replace(cfg, **SAFE_COLLECTION)``).
 
 The gridworld presets use them (chosen on the shipped layouts paper, detour, disjoint and maze: docs/results.md,
