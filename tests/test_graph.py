@@ -26,6 +26,7 @@ from shiftrl.graph import (
     empirical_dynamics_target_first,
     intrinsic_reward,
     pair_evidence,
+    pair_outcomes,
     self_loop_backup,
     state_values,
     state_values_untried,
@@ -310,6 +311,44 @@ def test_min_evidence_defers_a_thin_greedy_pair_to_the_learned_policy() -> None:
         )
         g.solve()
         assert g.greedy_actions(np.array([0]), np.random.default_rng(0))[1][0] == expected_found
+
+
+def test_pair_outcomes_counts_the_outcomes_p_hat_keeps() -> None:
+    # pair 0: two outcomes; pair 1: one; pair 2: an edge at p̂ 0 (a source outcome the target overrode) and one at 1.
+    probs = np.array([0.25, 0.75, 1.0, 0.0, 1.0])
+    np.testing.assert_array_equal(pair_outcomes(probs, np.array([0, 0, 1, 2, 2]), 4), [2, 1, 1, 0])
+
+
+def test_min_evidence_when_stochastic_waits_for_noise_in_p_hat() -> None:
+    # THIN is deterministic (every pair one outcome): the thin greedy a0 at s0 stays with the graph.
+    g = build(THIN, GraphConfig(alpha=0.0, min_evidence=2, min_evidence_when="stochastic"))
+    g.solve()
+    assert not g.looks_stochastic()
+    actions, found = g.greedy_actions(np.array([0, 1]), np.random.default_rng(0))
+    np.testing.assert_array_equal(found, [True, True])
+    np.testing.assert_array_equal(actions, [0, 0])
+    # One second outcome anywhere (s1's a0 once ends in 8): now the graph defers at s0, as "always" does.
+    g.add(1, 0, 1.0, 8, True)
+    g.solve()
+    assert g.looks_stochastic()
+    always = build([*THIN, (1, 0, 1.0, 8, True)], GraphConfig(alpha=0.0, min_evidence=2))
+    always.solve()
+    for a, b in zip(
+        g.greedy_actions(np.array([0, 1]), np.random.default_rng(0)),
+        always.greedy_actions(np.array([0, 1]), np.random.default_rng(0)),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)
+    assert not g.greedy_actions(np.array([0]), np.random.default_rng(0))[1][0]
+    # With the target's evidence first, a source outcome the target overrode does not count as noise.
+    door = build(
+        [(0, 0, 0.0, 1, True)] * 3 + [(0, 0, 0.0, 0, False)],
+        GraphConfig(alpha=0.0, min_evidence=2, min_evidence_when="stochastic"),
+        [False] * 3 + [True],
+    )
+    assert not door.looks_stochastic()
+    # A saved and loaded graph answers the same.
+    assert TransitionGraph.from_state_dict(g.state_dict()).looks_stochastic()
 
 
 def test_min_evidence_leaves_a_deliberate_untried_try_alone() -> None:
@@ -700,6 +739,7 @@ def test_add_many_rejects_bad_input() -> None:
         ("min_evidence", 2.0),
         ("exact_self_loops", 1),
         ("backup_before_acting", "yes"),
+        ("min_evidence_when", "sometimes"),
     ],
 )
 def test_config_validation(field: str, value: object) -> None:

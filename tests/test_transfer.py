@@ -132,6 +132,9 @@ def test_bounded_methods_use_the_correction_config() -> None:
     assert defer.correction_config(base) == base and defer.collector == "graph"
     graph = GraphConfig(alpha=0.5)
     assert defer.graph_config(graph) == replace(graph, min_evidence=DEFER_EVIDENCE) and DEFER_EVIDENCE > 1
+    noisy = METHODS["ours-filtered-defer-stochastic"]
+    assert noisy.correction_config(base) == base and noisy.collector == "graph"
+    assert noisy.graph_config(graph) == replace(graph, min_evidence=DEFER_EVIDENCE, min_evidence_when="stochastic")
     assert METHODS["ours-filtered"].graph_config(graph) is graph
     assert METHODS["ours-no-intrinsic"].graph_config(graph) == replace(graph, alpha=0.0)
     safe = replace(graph, **SAFE_COLLECTION)
@@ -234,6 +237,18 @@ def test_a_graph_override_method_is_its_base_method_with_the_override_set() -> N
     printed = run_gridworld(SMOKE.with_method("ours-filtered"), 1)
     hits = [[row["graph_hit_rate"] for row in r["iterations"] if "graph_hit_rate" in row] for r in (named, printed)]
     assert hits[0] != hits[1]  # the override changes who acts, so the test can fail
+
+
+def test_defer_stochastic_is_ours_filtered_on_a_deterministic_gridworld() -> None:
+    # The gridworld's dynamics are deterministic and its φ separates cells, so p̂ never shows two outcomes and
+    # min_evidence_when = "stochastic" never defers: the record is ours-filtered's (ours-filtered-defer's is not).
+    noisy = run_gridworld(SMOKE.with_method("ours-filtered-defer-stochastic"), 1)
+    plain = run_gridworld(SMOKE.with_method("ours-filtered"), 1)
+    defer = run_gridworld(SMOKE.with_method("ours-filtered-defer"), 1)
+    for record in (noisy, plain, defer):
+        record.pop("method")
+    assert json.dumps(noisy, sort_keys=True) == json.dumps(plain, sort_keys=True)
+    assert json.dumps(noisy, sort_keys=True) != json.dumps(defer, sort_keys=True)
 
 
 def test_every_method_sees_the_same_data() -> None:

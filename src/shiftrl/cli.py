@@ -137,7 +137,9 @@ MethodsOpt = Annotated[
         "(ours-printed-graph) or one (ours-no-untried, ours-loop-bonus, ours-stale-loops); the bounded method "
         "ours-filtered with its ablations darc-filtered, ours-filtered-no-filter, ours-filtered-eq14, "
         "ours-filtered-standardized, ours-filtered-clipped, ours-filtered-absolute-eta; ours-filtered-defer, whose "
-        "graph leaves greedy choices resting on fewer than 5 transitions to the learned policy (docs/method.md)."
+        "graph leaves greedy choices resting on fewer than 5 transitions to the learned policy, and "
+        "ours-filtered-defer-stochastic, which does so only where the graph's dynamics look stochastic "
+        "(docs/method.md)."
     ),
 ]
 SeedsOpt = Annotated[str, typer.Option(help="Comma-separated seeds (non-negative integers).")]

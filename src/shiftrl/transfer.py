@@ -123,11 +123,22 @@ METHODS: dict[str, MethodSpec] = {
     "ours-filtered-defer": MethodSpec(
         True, True, reward_mod=True, collector="graph", correction=(), graph=(("min_evidence", DEFER_EVIDENCE),)
     ),
+    # ... only where its p̂ shows noise (GraphConfig.min_evidence_when = "stochastic").
+    "ours-filtered-defer-stochastic": MethodSpec(
+        True,
+        True,
+        reward_mod=True,
+        collector="graph",
+        correction=(),
+        graph=(("min_evidence", DEFER_EVIDENCE), ("min_evidence_when", "stochastic")),
+    ),
 }
 """The methods of §5 (Source, Target, DARC, Ours), three ablations of ours, and ``ours-filtered`` — ours with the
 bounded corrections of :mod:`shiftrl.corrections` — with its ablations (each removes or replaces one part;
-``darc-filtered`` collects with the learned policy instead of the graph), and ``ours-filtered-defer``, whose graph
-leaves thinly evidenced greedy choices to the learned policy (``GraphConfig.min_evidence``)."""
+``darc-filtered`` collects with the learned policy instead of the graph), ``ours-filtered-defer``, whose graph
+leaves thinly evidenced greedy choices to the learned policy (``GraphConfig.min_evidence``), and
+``ours-filtered-defer-stochastic``, which does so only while the graph's dynamics look stochastic
+(``GraphConfig.min_evidence_when``)."""
 
 
 @dataclass(frozen=True)
@@ -138,7 +149,7 @@ class TransferConfig:
     """One of: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod,
     ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-filtered, ours-filtered-no-filter,
     ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped, ours-filtered-absolute-eta, darc-filtered,
-    ours-filtered-defer."""
+    ours-filtered-defer, ours-filtered-defer-stochastic."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000

@@ -25,6 +25,8 @@ Pure functions, one per equation:
 * :func:`bellman_backup` — eq. 8, ``Q(s,a) = Σ_s' p̂ [r̂ + γ · V(s')]`` with no bootstrap through terminal edges;
 * :func:`state_values` — the ``max_{a': β(a'|s') > 0} Q(s', a')`` of eq. 8;
 * :func:`state_values_untried` — that max with untried actions at the prior ``GraphConfig.untried_value``;
+* :func:`pair_evidence`, :func:`pair_outcomes` — how many transitions and outcomes p̂ of a pair rests on
+  (``GraphConfig.min_evidence``);
 * :func:`self_loop_backup` — eq. 8 solved exactly for a pair that loops back to its own state
   (``GraphConfig.exact_self_loops``).
 
@@ -55,6 +57,7 @@ from shiftrl.graph.equations import (
     empirical_dynamics_target_first,
     intrinsic_reward,
     pair_evidence,
+    pair_outcomes,
     self_loop_backup,
     state_values,
     state_values_untried,
@@ -81,6 +84,7 @@ __all__ = [
     "make_action_embedding",
     "make_embedding",
     "pair_evidence",
+    "pair_outcomes",
     "self_loop_backup",
     "state_values",
     "state_values_untried",

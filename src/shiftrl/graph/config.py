@@ -69,6 +69,16 @@ class GraphConfig:
     docs/results_highway.md, Session 6). Value iteration is unchanged; only who acts changes. An untried action
     chosen through untried_value is exempt: that is a deliberate try, not a noisy estimate."""
 
+    min_evidence_when: Literal["always", "stochastic"] = "always"
+    """When ``min_evidence`` applies. ``"always"`` (the default; Session 6's ``ours-filtered-defer``). ``"stochastic"``:
+    only while the graph's dynamics look stochastic, i.e. p̂ (eq. 6, as the graph uses it) gives at least one pair
+    two or more outcomes (:func:`~shiftrl.graph.pair_outcomes`); in a graph where every pair has a single outcome,
+    min_evidence is 1. Why: the threshold guards against the winner's curse of a max over noisy p̂. Where the data
+    show no noise at all (deterministic dynamics and a φ that separates states, as in the gridworld), one
+    transition is the whole of p̂ and there is no curse; deferring there only hands the state to a learned policy
+    that may be worse — on the gridworld paper layout the learned policy of iteration 1 bumps into walls the graph
+    knows (ours-filtered-defer: 13.0 collisions, ours: 0; docs/results_highway.md)."""
+
     exact_self_loops: bool = False
     """How the incremental updates of eq. 8 (the step's pair, the sampled batch of Algorithm 1 line 23, the
     episode's reverse sweep) back up a pair with an edge back to its own state. False (the default): the plain
@@ -144,6 +154,7 @@ class GraphConfig:
                 and self.min_evidence >= 1,
                 "an integer >= 1",
             ),
+            ("min_evidence_when", self.min_evidence_when in ("always", "stochastic"), "'always' or 'stochastic'"),
             ("sampled_batch_size", self.sampled_batch_size >= 1, "an integer >= 1"),
             ("solve_tol", math.isfinite(self.solve_tol) and self.solve_tol >= 0.0, "a finite value >= 0"),
             ("solve_max_sweeps", self.solve_max_sweeps >= 1, "an integer >= 1"),

@@ -112,6 +112,26 @@ def pair_evidence(pair_counts: np.ndarray, pair_target_counts: np.ndarray, targe
     return out
 
 
+def pair_outcomes(edge_probs: np.ndarray, edge_sa: np.ndarray, n_sa: int) -> np.ndarray:
+    """How many outcomes ``(φ(s'), terminal)`` eq. 6's ``p̂(·|s,a)`` gives positive probability, per pair.
+
+    A pair with one outcome looks deterministic to the graph; ``GraphConfig.min_evidence_when = "stochastic"``
+    applies ``min_evidence`` only once some pair has two or more.
+
+    Args:
+        edge_probs: ``(E,)`` ``p̂`` of each edge (:func:`empirical_dynamics` or
+            :func:`empirical_dynamics_target_first`).
+        edge_sa: ``(E,)`` index in ``[0, n_sa)`` of each edge's pair.
+        n_sa: number of pairs.
+
+    Returns:
+        ``(n_sa,)`` int64 counts.
+    """
+    probs = np.asarray(edge_probs, dtype=np.float64)
+    out: np.ndarray = np.bincount(np.asarray(edge_sa)[probs > 0], minlength=n_sa).astype(np.int64)
+    return out
+
+
 def intrinsic_reward(visit_counts: np.ndarray, total_visits: float | None = None) -> np.ndarray:
     """Eq. 7's count bonus ``r_int(s) = √(Σ_s N(s)) / (1 + N(s))`` for each state.
 

@@ -37,6 +37,7 @@ from shiftrl.graph.equations import (
     empirical_dynamics_target_first,
     intrinsic_reward,
     pair_evidence,
+    pair_outcomes,
     self_loop_backup,
     state_values,
     state_values_untried,
@@ -143,6 +144,7 @@ class TransitionGraph:
         self._vertex_pairs = _Adjacency()
         self._pair_edges = _Adjacency()
         self._n_transitions = 0
+        self._stochastic: bool | None = None  # looks_stochastic(), None until computed after the last add
         self.last_residual = math.inf
         """Sup-norm Q change of the last sweep of :meth:`solve`."""
 
@@ -222,13 +224,27 @@ class TransitionGraph:
         actions = self._actions.keys[self._sa_action.data[pairs]]
         return dict(zip(actions.tolist(), self._q.data[pairs].tolist(), strict=True))
 
+    def looks_stochastic(self) -> bool:
+        """Whether p̂ (eq. 6 as this graph uses it) gives some recorded pair two or more outcomes.
+
+        False for a graph of deterministic dynamics under a φ that separates states, however few transitions
+        each pair rests on; ``GraphConfig.min_evidence_when = "stochastic"`` applies ``min_evidence`` only when
+        True. Computed over every edge (O(E)) on the first call after an addition.
+        """
+        if self._stochastic is None:
+            n_e = self.n_edges
+            outcomes = pair_outcomes(self._all_edge_probs(), self._e_sa.data[:n_e], self.n_pairs)
+            self._stochastic = bool((outcomes >= 2).any())
+        return self._stochastic
+
     def greedy_actions(self, keys: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """``argmax`` of Q over the recorded actions at each key (Algorithm 1, line 17), ties broken by ``rng``.
 
         Returns:
             ``(actions, found)``: int64 action keys ``(B,)`` (0 where not found) and bool ``(B,)``, False where
             the key is not a vertex or has no recorded action, or where the greedy action's p̂ rests on fewer
-            than ``config.min_evidence`` transitions (the learned policy must act there).
+            than ``config.min_evidence`` transitions (the learned policy must act there; with
+            ``config.min_evidence_when == "stochastic"``, only while :meth:`looks_stochastic`).
         """
         k = _as_int64("keys", keys)
         b = len(k)
@@ -251,7 +267,7 @@ class TransitionGraph:
         hit_rows = rows[owner[order[last]]]
         actions[hit_rows] = self._actions.keys[self._sa_action.data[winners]]
         found[hit_rows] = True
-        if self.config.min_evidence > 1:
+        if self.config.min_evidence > 1 and (self.config.min_evidence_when == "always" or self.looks_stochastic()):
             # GraphConfig.min_evidence: a greedy pair whose p̂ rests on too few transitions leaves the state to the
             # learned policy (found False), as an unknown state would; an untried pick below overrides this.
             evidence = pair_evidence(
@@ -402,6 +418,7 @@ class TransitionGraph:
             np.add.at(self._sa_tcount.data, sa[is_target], 1)
         np.add.at(self._v_visits.data, dst, 1)
         self._n_transitions += n
+        self._stochastic = None
         if self.config.untried_value is not None and n_actions_before and self._actions.n > n_actions_before:
             # A new action is untried at every other vertex: every V may rise to the prior.
             self._refresh_values(np.arange(self.n_vertices, dtype=np.int64))
