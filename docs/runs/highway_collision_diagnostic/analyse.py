@@ -17,3 +17,10 @@ print("vertex visits at graph steps: median", np.median(vis[g]), "at crashed", n
 for lo, hi in ((1, 2), (2, 5), (5, 20), (20, 1e9)):
     m = g & (n >= lo) & (n < hi)
     print(f"chosen pair N in [{lo},{hi}): steps {m.sum()} crash rate {(t & m).sum() / max(m.sum(), 1):.3f}")
+# per block of 1,000 collection steps (one iteration of the paper preset): who acted and how often it crashed
+if "stochastic" in rows[0]:
+    print("graph looked stochastic at every step:", bool(arr("stochastic").all()))
+for start in range(0, len(rows), 1000):
+    b = slice(start, start + 1000)
+    gb, tb = g[b], t[b]
+    print(f"steps {start}-{start + len(gb) - 1}: graph share {gb.mean():.2f} crashes graph {(tb & gb).sum()} policy {(tb & ~gb).sum()}")

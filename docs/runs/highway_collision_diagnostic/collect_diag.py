@@ -1,4 +1,4 @@
-"""Where does the graph's collection crash? quick preset, one seed, instrumented GraphBehaviourPolicy."""
+"""Where does the graph's collection crash? one preset, method and seed, instrumented GraphBehaviourPolicy."""
 import sys, json
 import numpy as np, torch
 torch.set_num_threads(1)
@@ -37,7 +37,8 @@ def observe(self, o, a, r, no, term, trunc):
     nv = g._vertices.lookup(keys)
     vis = int(g._v_visits.data[nv[0]]) if nv[0] >= 0 else 0
     rows.append(dict(graph=bool(fg[0]), term=bool(term[0]), act=int(acts[0]), fb=int(fb[0]), same=bool(acts[0] == fb[0]),
-                     n=st[0][0], nt=st[0][1], pterm=st[0][2], q=st[0][3], fn=sf[0][0], fpterm=sf[0][2], fq=sf[0][3], vis=vis))
+                     n=st[0][0], nt=st[0][1], pterm=st[0][2], q=st[0][3], fn=sf[0][0], fpterm=sf[0][2], fq=sf[0][3], vis=vis,
+                     stochastic=bool(g.looks_stochastic())))
     return orig_obs(self, o, a, r, no, term, trunc)
 
 behaviour.GraphBehaviourPolicy.__call__ = call
