@@ -647,6 +647,27 @@ def test_one_by_one_adds_equal_a_batch_add(tagged: list[tuple[Transition, bool]]
     assert all_q(batch) == all_q(incremental)
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    tagged=st.lists(st.tuples(transition_items, st.booleans()), min_size=1, max_size=60),
+    checks=st.lists(st.integers(0, 60), max_size=6),
+    override=st.booleans(),
+)
+def test_looks_stochastic_incrementally_equals_a_full_recount(
+    tagged: list[tuple[Transition, bool]], checks: list[int], override: bool
+) -> None:
+    # Checked at arbitrary points between single adds, the incremental answer equals pair_outcomes over every edge;
+    # a target transition can also make a stochastic pair deterministic (its source outcomes stop counting).
+    g = TransitionGraph(GraphConfig(target_overrides_source=override))
+    for i, (tr, is_target) in enumerate(tagged):
+        g.add(*tr, target=is_target)
+        if i in checks or i == len(tagged) - 1:
+            full = pair_outcomes(g._all_edge_probs(), g._e_sa.data[: g.n_edges], g.n_pairs)
+            assert g.looks_stochastic() == bool((full >= 2).any())
+            np.testing.assert_array_equal(g._sa_outcomes.data[: g.n_pairs], full)
+    assert TransitionGraph.from_state_dict(g.state_dict()).looks_stochastic() == g.looks_stochastic()
+
+
 def test_many_single_adds_exercise_snapshot_rebuilds() -> None:
     rng = np.random.default_rng(3)
     trs: list[Transition] = [

@@ -144,7 +144,11 @@ class TransitionGraph:
         self._vertex_pairs = _Adjacency()
         self._pair_edges = _Adjacency()
         self._n_transitions = 0
-        self._stochastic: bool | None = None  # looks_stochastic(), None until computed after the last add
+        # looks_stochastic(), kept incrementally: per pair the number of outcomes p̂ gives positive probability, as
+        # of the last check; which pairs changed since; and how many pairs have two or more.
+        self._sa_outcomes = _Column(np.int64)
+        self._sa_changed = _Column(np.bool_, fill=False)
+        self._n_stochastic_pairs = 0
         self.last_residual = math.inf
         """Sup-norm Q change of the last sweep of :meth:`solve`."""
 
@@ -229,13 +233,17 @@ class TransitionGraph:
 
         False for a graph of deterministic dynamics under a φ that separates states, however few transitions
         each pair rests on; ``GraphConfig.min_evidence_when = "stochastic"`` applies ``min_evidence`` only when
-        True. Computed over every edge (O(E)) on the first call after an addition.
+        True. Incremental: only the pairs that gained a transition since the last call are recounted.
         """
-        if self._stochastic is None:
-            n_e = self.n_edges
-            outcomes = pair_outcomes(self._all_edge_probs(), self._e_sa.data[:n_e], self.n_pairs)
-            self._stochastic = bool((outcomes >= 2).any())
-        return self._stochastic
+        changed = np.flatnonzero(self._sa_changed.data[: self.n_pairs])
+        if changed.size:
+            owner, edges = self._pair_edges.children(changed)
+            outcomes = pair_outcomes(self._edge_probs(edges, changed[owner]), owner, len(changed))
+            before = self._sa_outcomes.data[changed]
+            self._n_stochastic_pairs += int((outcomes >= 2).sum()) - int((before >= 2).sum())
+            self._sa_outcomes.data[changed] = outcomes
+            self._sa_changed.data[changed] = False
+        return self._n_stochastic_pairs > 0
 
     def greedy_actions(self, keys: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """``argmax`` of Q over the recorded actions at each key (Algorithm 1, line 17), ties broken by ``rng``.
@@ -418,7 +426,9 @@ class TransitionGraph:
             np.add.at(self._sa_tcount.data, sa[is_target], 1)
         np.add.at(self._v_visits.data, dst, 1)
         self._n_transitions += n
-        self._stochastic = None
+        self._sa_outcomes.reserve(self._pairs.n)
+        self._sa_changed.reserve(self._pairs.n)
+        self._sa_changed.data[sa] = True
         if self.config.untried_value is not None and n_actions_before and self._actions.n > n_actions_before:
             # A new action is untried at every other vertex: every V may rise to the prior.
             self._refresh_values(np.arange(self.n_vertices, dtype=np.int64))
@@ -904,6 +914,9 @@ class TransitionGraph:
         self._n_transitions = int(ecount.sum())
         self._vertex_pairs.append(pv)
         self._pair_edges.append(esa)
+        for scol in (self._sa_outcomes, self._sa_changed):
+            scol.reserve(n_sa)
+        self._sa_changed.data[:n_sa] = True  # looks_stochastic() counts every loaded pair on its first call
         self._refresh_values(np.arange(nv, dtype=np.int64))
 
     @classmethod
