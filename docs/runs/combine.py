@@ -8,11 +8,10 @@ Same statistics as `shiftrl report` (shiftrl.report.mean_ci: mean and 95% BCa bo
 """
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
-from shiftrl.report import mean_ci
+from shiftrl.report import mean_ci, read_run_file
 
 RUNS = Path(__file__).resolve().parent
 
@@ -33,7 +32,10 @@ def main() -> None:
         if not paths:
             raise SystemExit(f"--sweeps: no run records in {RUNS / sweep / 'runs'}")
         for path in paths:
-            record = json.loads(path.read_text())["record"]
+            payload, problem = read_run_file(path)
+            if payload is None:
+                raise SystemExit(f"{path}: {problem}")
+            record = payload["record"]
             if record["method"] in records:
                 records[record["method"]].setdefault(record["seed"], (sweep, record))
     print("| method | seeds (sweep) | final return | final crash rate | collisions while collecting |")

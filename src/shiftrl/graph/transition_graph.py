@@ -396,7 +396,15 @@ class TransitionGraph:
             if self._pairs.n > _MAX_ID:
                 raise OverflowError(f"TransitionGraph: more than {_MAX_ID} state-action pairs")
             m = self._pairs.n
-            for pcol in (self._sa_vertex, self._sa_action, self._sa_count, self._sa_tcount, self._q):
+            for pcol in (
+                self._sa_vertex,
+                self._sa_action,
+                self._sa_count,
+                self._sa_tcount,
+                self._q,
+                self._sa_outcomes,
+                self._sa_changed,
+            ):
                 pcol.reserve(m)
             self._sa_vertex.data[n_pairs_before:m] = codes >> 32
             self._sa_action.data[n_pairs_before:m] = codes & _LOW32
@@ -426,8 +434,6 @@ class TransitionGraph:
             np.add.at(self._sa_tcount.data, sa[is_target], 1)
         np.add.at(self._v_visits.data, dst, 1)
         self._n_transitions += n
-        self._sa_outcomes.reserve(self._pairs.n)
-        self._sa_changed.reserve(self._pairs.n)
         self._sa_changed.data[sa] = True
         if self.config.untried_value is not None and n_actions_before and self._actions.n > n_actions_before:
             # A new action is untried at every other vertex: every V may rise to the prior.
