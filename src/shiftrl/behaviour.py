@@ -14,6 +14,7 @@ vector environment each sub-environment's episode is tracked separately.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -21,7 +22,41 @@ import numpy as np
 
 from shiftrl.graph import ActionEmbedding, Embedding, TransitionGraph
 
-__all__ = ["BehaviourConfig", "GraphBehaviourPolicy"]
+__all__ = ["BehaviourConfig", "GraphBehaviourPolicy", "policy_supports"]
+
+
+def policy_supports(probabilities: np.ndarray, actions: np.ndarray, support: float) -> np.ndarray:
+    """Whether the learned policy supports each action: ``π(a_i | s_i) ≥ support / |A|`` (``GraphConfig.policy_support``).
+
+    Not a paper equation: the check by which the graph leaves a state to the learned policy when that policy gives
+    the graph's greedy action less than ``support`` times a uniform choice's probability.
+
+    Args:
+        probabilities: ``(B, |A|)`` rows of π(·|s), each a distribution.
+        actions: ``(B,)`` integer column indices into ``probabilities``.
+        support: the threshold relative to uniform, ``0 <= support <= |A|`` (0 supports every action).
+
+    Returns:
+        bool ``(B,)``.
+    """
+    p = np.asarray(probabilities)
+    a = np.asarray(actions)
+    if p.ndim != 2 or p.shape[1] < 1 or p.dtype.kind != "f":
+        raise ValueError(f"policy_supports: expected float probabilities of shape (B, n_actions), got {p.dtype} {p.shape}")
+    if a.shape != (len(p),) or a.dtype.kind not in "iu":
+        raise ValueError(f"policy_supports: expected {len(p)} integer actions (one per row), got {a.dtype} {a.shape}")
+    if not np.isfinite(p).all():
+        row = int(np.flatnonzero(~np.isfinite(p).all(axis=1))[0])
+        raise ValueError(f"policy_supports: probabilities[{row}] contains NaN/inf")
+    n = p.shape[1]
+    if not (math.isfinite(support) and 0.0 <= support <= n):
+        raise ValueError(f"policy_supports: support must be in [0, {n}] for {n} actions, got {support!r}")
+    if len(a) and (a.min() < 0 or a.max() >= n):
+        bad = int(np.flatnonzero((a < 0) | (a >= n))[0])
+        raise ValueError(f"policy_supports: actions[{bad}] = {int(a[bad])} is not a column of {n} actions")
+    chosen = p[np.arange(len(p)), a]  # (B,) π(a_i | s_i)
+    out: np.ndarray = chosen >= support / n
+    return out
 
 
 @dataclass(frozen=True)
@@ -48,6 +83,8 @@ class GraphBehaviourPolicy:
         graph: the transition graph (grown in place by :meth:`observe`).
         embedding: φ mapping observations to the graph's keys (None: ``graph.embedding``).
         fallback_policy: the learned policy ``π_θ``: observations ``(b, ...)`` → actions ``(b,)`` / ``(b, act_dim)``.
+            With ``graph.config.policy_support > 0`` it must also have ``action_probabilities(observations)`` →
+            ``(b, n_actions)`` (column ``j`` is action ``action_offset + j``; ``action_offset`` defaults to 0).
         rng: breaks ties between equally valued actions and draws the sampled updates.
         action_embedding: for Box actions — turns executed actions into keys and a chosen key back into an
             action (None: ``graph.action_embedding``; both None means discrete actions, which are their own keys).
@@ -72,7 +109,21 @@ class GraphBehaviourPolicy:
         self.rng = rng
         self.action_embedding = graph.action_embedding if action_embedding is None else action_embedding
         self.config = config
+        self._probabilities: Callable[[np.ndarray], np.ndarray] | None = None
+        self._action_offset = 0
+        if graph.config.policy_support > 0:
+            # GraphConfig.policy_support asks the learned policy for π(a|s): discrete actions and a policy that says.
+            probabilities = getattr(fallback_policy, "action_probabilities", None)
+            if self.action_embedding is not None or not callable(probabilities):
+                raise ValueError(
+                    "GraphConfig.policy_support > 0 needs discrete actions and a fallback policy with "
+                    "action_probabilities(observations) -> (B, n_actions) (e.g. LearnerBase.as_policy()), got "
+                    f"{type(fallback_policy).__name__}" + (" with an action embedding" if self.action_embedding else "")
+                )
+            self._probabilities = probabilities
+            self._action_offset = int(getattr(fallback_policy, "action_offset", 0))
         self._n_steps = 0
+        self._n_vetoed_steps = 0
         self._n_graph_steps = 0
         self._n_untried_steps = 0
         self._last_obs: np.ndarray | None = None
@@ -99,6 +150,12 @@ class GraphBehaviourPolicy:
         return self._n_untried_steps
 
     @property
+    def n_vetoed_steps(self) -> int:
+        """Steps on which the graph knew the state but the learned policy did not support its greedy action
+        (``GraphConfig.policy_support``), so the learned policy acted."""
+        return self._n_vetoed_steps
+
+    @property
     def hit_rate(self) -> float:
         """Fraction of steps served by the graph (0 before any step)."""
         return self._n_graph_steps / self._n_steps if self._n_steps else 0.0
@@ -113,6 +170,7 @@ class GraphBehaviourPolicy:
         self._n_steps = 0
         self._n_graph_steps = 0
         self._n_untried_steps = 0
+        self._n_vetoed_steps = 0
 
     def reset_episodes(self) -> None:
         """Forget the episodes in progress (call when the environments are reset from outside)."""
@@ -137,6 +195,7 @@ class GraphBehaviourPolicy:
             "n_steps": self._n_steps,
             "n_graph_steps": self._n_graph_steps,
             "n_untried_steps": self._n_untried_steps,
+            "n_vetoed_steps": self._n_vetoed_steps,
         }
 
     def add_counters(self, counters: dict[str, int]) -> None:
@@ -144,6 +203,7 @@ class GraphBehaviourPolicy:
         self._n_steps += int(counters["n_steps"])
         self._n_graph_steps += int(counters["n_graph_steps"])
         self._n_untried_steps += int(counters.get("n_untried_steps", 0))
+        self._n_vetoed_steps += int(counters.get("n_vetoed_steps", 0))
 
     # ---------------------------------------------------------------- acting
     def _keys(self, observations: np.ndarray) -> np.ndarray:
@@ -151,6 +211,10 @@ class GraphBehaviourPolicy:
         if keys.shape != (len(observations),) or keys.dtype.kind not in "iu":
             raise TypeError(f"embedding.keys: expected int64 keys of shape ({len(observations)},), got {keys.shape}")
         return keys.astype(np.int64, copy=False)
+
+    def _support_applies(self) -> bool:
+        cfg = self.graph.config
+        return cfg.policy_support_when == "always" or self.graph.looks_stochastic()
 
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         """Algorithm 1, lines 16–20, for a batch ``(B, *obs_shape)``."""
@@ -162,6 +226,15 @@ class GraphBehaviourPolicy:
         if self.graph.config.backup_before_acting and self.config.learn_online:
             self.graph.backup_vertices(keys)  # act on fresh values (GraphConfig.backup_before_acting)
         greedy, found = self.graph.greedy_actions(keys, self.rng)
+        if self._probabilities is not None and found.any() and self._support_applies():
+            # GraphConfig.policy_support: the learned policy vetoes greedy actions it gives too little probability.
+            rows = np.flatnonzero(found)
+            probs = np.asarray(self._probabilities(obs[rows]))
+            supported = policy_supports(probs, greedy[rows] - self._action_offset, self.graph.config.policy_support)
+            vetoed = rows[~supported]
+            found[vetoed] = False
+            greedy[vetoed] = 0
+            self._n_vetoed_steps += len(vetoed)
         if self.graph.config.untried_value is not None and found.any():
             # Steps on which the graph chose an action it had never recorded there (GraphConfig.untried_value).
             self._n_untried_steps += int((found & ~self.graph.has_pairs(keys, greedy)).sum())

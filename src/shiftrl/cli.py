@@ -138,8 +138,9 @@ MethodsOpt = Annotated[
         "ours-filtered with its ablations darc-filtered, ours-filtered-no-filter, ours-filtered-eq14, "
         "ours-filtered-standardized, ours-filtered-clipped, ours-filtered-absolute-eta; ours-filtered-defer, whose "
         "graph leaves greedy choices resting on fewer than 5 transitions to the learned policy, and "
-        "ours-filtered-defer-stochastic, which does so only where the graph's dynamics look stochastic "
-        "(docs/method.md)."
+        "ours-filtered-defer-stochastic, which does so only where the graph's dynamics look stochastic; "
+        "ours-filtered-supported, which there also leaves to the learned policy the graph's actions that policy "
+        "gives less than uniform probability (docs/method.md)."
     ),
 ]
 SeedsOpt = Annotated[str, typer.Option(help="Comma-separated seeds (non-negative integers).")]

@@ -77,6 +77,12 @@ at least 5 transitions. Chosen on the quick highway preset (seed 0's collection:
 Session 6); a count, so the same value serves both experiments."""
 
 
+SUPPORT = 1.0
+"""``GraphConfig.policy_support`` of ``ours-filtered-supported``: the graph acts only with an action the learned
+policy gives at least a uniform choice's probability 1/|A|. Not tuned: 1 is the scale-free point at which the
+policy stops disfavouring an action (docs/method.md)."""
+
+
 def _printed(*fields: str) -> tuple[tuple[str, Any], ...]:
     """Graph overrides that set ``fields`` back to ``GraphConfig()``'s values, i.e. as printed."""
     printed = GraphConfig()
@@ -132,13 +138,28 @@ METHODS: dict[str, MethodSpec] = {
         correction=(),
         graph=(("min_evidence", DEFER_EVIDENCE), ("min_evidence_when", "stochastic")),
     ),
+    # ... and, there, also where the learned policy does not support the graph's action (GraphConfig.policy_support).
+    "ours-filtered-supported": MethodSpec(
+        True,
+        True,
+        reward_mod=True,
+        collector="graph",
+        correction=(),
+        graph=(
+            ("min_evidence", DEFER_EVIDENCE),
+            ("min_evidence_when", "stochastic"),
+            ("policy_support", SUPPORT),
+            ("policy_support_when", "stochastic"),
+        ),
+    ),
 }
 """The methods of §5 (Source, Target, DARC, Ours), three ablations of ours, and ``ours-filtered`` — ours with the
 bounded corrections of :mod:`shiftrl.corrections` — with its ablations (each removes or replaces one part;
 ``darc-filtered`` collects with the learned policy instead of the graph), ``ours-filtered-defer``, whose graph
 leaves thinly evidenced greedy choices to the learned policy (``GraphConfig.min_evidence``), and
 ``ours-filtered-defer-stochastic``, which does so only while the graph's dynamics look stochastic
-(``GraphConfig.min_evidence_when``)."""
+(``GraphConfig.min_evidence_when``), and ``ours-filtered-supported``, which then also leaves to the learned policy
+the greedy actions that policy does not support (``GraphConfig.policy_support``)."""
 
 
 @dataclass(frozen=True)
@@ -149,7 +170,7 @@ class TransferConfig:
     """One of: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod,
     ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-filtered, ours-filtered-no-filter,
     ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped, ours-filtered-absolute-eta, darc-filtered,
-    ours-filtered-defer, ours-filtered-defer-stochastic."""
+    ours-filtered-defer, ours-filtered-defer-stochastic, ours-filtered-supported."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000
@@ -471,6 +492,8 @@ class _RunLog:
         if isinstance(policy, GraphBehaviourPolicy):
             self.pending["graph_hit_rate"] = _round(policy.hit_rate)
             self.pending["graph_untried_steps"] = policy.n_untried_steps
+            if policy.graph.config.policy_support > 0:  # only then: older records stay byte-identical
+                self.pending["graph_vetoed_steps"] = policy.n_vetoed_steps
         if self.graph_info is not None:
             self.pending["source_kept"] = int(self.graph_info.n_source_kept)
             self.pending["source_total"] = int(self.graph_info.n_source_total)

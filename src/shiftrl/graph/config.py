@@ -79,6 +79,25 @@ class GraphConfig:
     that may be worse — on the gridworld paper layout the learned policy of iteration 1 bumps into walls the graph
     knows (ours-filtered-defer: 13.0 collisions, ours: 0; docs/results_highway.md)."""
 
+    policy_support: float = 0.0
+    """The graph acts at φ(s) only with an action the learned policy supports there: π(a|s) ≥ policy_support / |A|
+    (:func:`~shiftrl.behaviour.policy_supports`); where the learned policy gives the graph's greedy action less
+    probability, the learned policy acts, as at an unknown state (Algorithm 1, line 19). 0 (the default): no such
+    check, Algorithm 1 as printed. 1: the action must be at least as likely under π as under a uniform choice — the
+    policy must not actively disfavour it. Discrete actions only (a density has no scale-free threshold). Why: a
+    vertex of a coarse φ merges situations, and its p̂ is the average over them; the graph then picks the action
+    that is safest on average, while the learned policy, which sees the whole observation, knows which action is
+    unsafe in this one (highway paper preset: a graph step crashed 2.7 times as often as a learned-policy step at
+    every evidence level, so min_evidence cannot remove it; docs/results_highway.md, Session 8). Value iteration
+    is unchanged; only who acts changes."""
+
+    policy_support_when: Literal["always", "stochastic"] = "always"
+    """When ``policy_support`` applies: ``"always"`` or, as for ``min_evidence_when``, only while p̂ gives some pair
+    two or more outcomes (:meth:`~shiftrl.graph.TransitionGraph.looks_stochastic`). Why ``"stochastic"``: a pair
+    with two outcomes is the data's evidence that φ merges situations (or that the world is noisy); where every
+    pair has one outcome, the vertex's statistics are the state's own and the graph knows walls the learned policy
+    may not (gridworld, iteration 1)."""
+
     exact_self_loops: bool = False
     """How the incremental updates of eq. 8 (the step's pair, the sampled batch of Algorithm 1 line 23, the
     episode's reverse sweep) back up a pair with an edge back to its own state. False (the default): the plain
@@ -155,6 +174,15 @@ class GraphConfig:
                 "an integer >= 1",
             ),
             ("min_evidence_when", self.min_evidence_when in ("always", "stochastic"), "'always' or 'stochastic'"),
+            (
+                "policy_support",
+                not isinstance(self.policy_support, bool)
+                and isinstance(self.policy_support, (int, float))
+                and math.isfinite(self.policy_support)
+                and self.policy_support >= 0.0,
+                "a finite value >= 0",
+            ),
+            ("policy_support_when", self.policy_support_when in ("always", "stochastic"), "'always' or 'stochastic'"),
             ("sampled_batch_size", self.sampled_batch_size >= 1, "an integer >= 1"),
             ("solve_tol", math.isfinite(self.solve_tol) and self.solve_tol >= 0.0, "a finite value >= 0"),
             ("solve_max_sweeps", self.solve_max_sweeps >= 1, "an integer >= 1"),

@@ -266,6 +266,15 @@ class LearnerPolicy:
         """Draw the sampling noise from ``rng`` from now on (a deterministic policy draws nothing)."""
         self.rng = rng
 
+    @property
+    def action_offset(self) -> int:
+        """The environment action of :meth:`action_probabilities`' column 0 (``Discrete.start``)."""
+        return self.learner.spec.start
+
+    def action_probabilities(self, observations: np.ndarray) -> np.ndarray:
+        """π(a|s) ``(B, n_actions)`` with the learner's current weights (:meth:`LearnerBase.action_probabilities`)."""
+        return self.learner.action_probabilities(observations)
+
     def __repr__(self) -> str:
         return f"LearnerPolicy({type(self.learner).__name__}, deterministic={self.deterministic})"
 
@@ -502,6 +511,22 @@ class LearnerBase(ABC):
         # Rounding in the affine map may overshoot a bound by an ulp; datasets check actions against the space.
         clipped: np.ndarray = np.clip(actions, self.spec.low, self.spec.high).astype(np.float32)
         return clipped
+
+    def action_probabilities(self, observations: np.ndarray) -> np.ndarray:
+        """π(a|s) of a discrete policy for a batch ``(B, *obs_shape)``: float64 ``(B, n_actions)``, rows summing to 1.
+
+        Column ``j`` is the environment action ``Discrete.start + j``. Draws no randomness. Continuous actions
+        have densities, not probabilities, and raise ``ValueError``.
+        """
+        from shiftrl.learners.networks import CategoricalPolicy, softmax_policy
+
+        if not self.spec.discrete or not isinstance(self.actor, CategoricalPolicy):
+            raise ValueError(f"{type(self).__name__}.action_probabilities: only defined for discrete actions")
+        obs = self._obs_tensor(observations)
+        with torch.no_grad():
+            probs, _ = softmax_policy(self.actor(obs))
+        out: np.ndarray = probs.double().numpy()
+        return out
 
     def as_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None) -> LearnerPolicy:
         """A policy callable (batch → batch) that always uses this learner's *current* weights."""
