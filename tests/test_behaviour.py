@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from shiftrl.behaviour import BehaviourConfig, GraphBehaviourPolicy
+from shiftrl.behaviour import BehaviourConfig, GraphBehaviourPolicy, policy_supports
 from shiftrl.data import ObservingPolicy, TransitionDataset, collect
 from shiftrl.graph import ActionEmbedding, CallableEmbedding, GraphConfig, IdentityEmbedding, TransitionGraph
 
@@ -66,6 +66,85 @@ def test_min_evidence_hands_thinly_evidenced_states_to_the_fallback() -> None:
     np.testing.assert_array_equal(policy.last_from_graph, [False, True])
     np.testing.assert_array_equal(fallback.calls[0], obs(0))
     assert policy.hit_rate == 0.5
+
+
+def test_policy_supports_compares_with_a_uniform_choice() -> None:
+    probs = np.array([[0.7, 0.1, 0.2], [0.3, 0.3, 0.4], [0.5, 0.5, 0.0], [0.2, 0.2, 0.6]])
+    actions = np.array([0, 1, 1, 2])
+    # support 1: π(a|s) >= 1/3 (a uniform choice's probability).
+    np.testing.assert_array_equal(policy_supports(probs, actions, 1.0), [True, False, True, True])
+    np.testing.assert_array_equal(policy_supports(probs, actions, 0.0), [True, True, True, True])
+    np.testing.assert_array_equal(policy_supports(probs, actions, 1.2), [True, False, True, True])  # >= 0.4
+    np.testing.assert_array_equal(
+        policy_supports(probs, np.array([1, 2, 2, 0]), 0.75), [False, True, False, False]
+    )  # >= 0.25
+    np.testing.assert_array_equal(policy_supports(probs, actions, 3.0), [False, False, False, False])  # only p = 1
+    assert policy_supports(np.zeros((0, 3)), np.zeros(0, dtype=np.int64), 1.0).shape == (0,)
+
+
+@pytest.mark.parametrize(
+    ("probs", "actions", "support", "match"),
+    [
+        (np.full((2, 3), 1 / 3), np.array([0]), 1.0, "expected 2 integer actions"),
+        (np.full((2, 3), 1 / 3), np.array([0.0, 1.0]), 1.0, "expected 2 integer actions"),
+        (np.full(3, 1 / 3), np.array([0]), 1.0, "shape \\(B, n_actions\\)"),
+        (np.array([[0.5, np.nan], [0.5, 0.5]]), np.array([0, 1]), 1.0, "probabilities\\[0\\] contains NaN"),
+        (np.full((2, 3), 1 / 3), np.array([0, 3]), 1.0, "actions\\[1\\] = 3 is not a column of 3 actions"),
+        (np.full((2, 3), 1 / 3), np.array([0, 1]), 3.5, "support must be in \\[0, 3\\]"),
+        (np.full((2, 3), 1 / 3), np.array([0, 1]), -0.1, "support must be in"),
+    ],
+)
+def test_policy_supports_rejects_bad_input(probs: np.ndarray, actions: np.ndarray, support: float, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        policy_supports(probs, actions, support)
+
+
+class Proportional(Recorder):
+    """A fallback policy with fixed action probabilities, as the learner's policy gives them."""
+
+    action_offset = 0
+
+    def __init__(self, action: int, probabilities: list[float]) -> None:
+        super().__init__(action)
+        self.probabilities = np.array(probabilities)
+        self.asked: list[np.ndarray] = []
+
+    def action_probabilities(self, observations: np.ndarray) -> np.ndarray:
+        self.asked.append(observations.copy())
+        return np.repeat(self.probabilities[None], len(observations), axis=0)
+
+
+@pytest.mark.parametrize(("p_greedy", "vetoed"), [(0.1, True), (0.5, False)])
+def test_policy_support_leaves_an_action_the_policy_disfavours_to_it(p_greedy: float, vetoed: bool) -> None:
+    # s0: the graph's greedy action is 1; the learned policy (3 actions, uniform = 1/3) would take 2.
+    transitions = [(0, 0, -1.0, 1, True), (0, 1, 1.0, 2, True), (0, 2, 0.0, 2, True)]
+    g = graph_of(transitions, policy_support=1.0)
+    fallback = Proportional(2, [0.9 - p_greedy, p_greedy, 0.1])
+    policy = GraphBehaviourPolicy(g, None, fallback, np.random.default_rng(0))
+    np.testing.assert_array_equal(policy(obs(0, 9)), [2 if vetoed else 1, 2])
+    np.testing.assert_array_equal(policy.last_from_graph, [not vetoed, False])
+    np.testing.assert_array_equal(fallback.asked[0], obs(0))  # asked about the graph's states only
+    assert policy.n_vetoed_steps == int(vetoed) and policy.n_graph_steps == int(not vetoed)
+    assert policy.counters()["n_vetoed_steps"] == int(vetoed)
+    policy.reset_stats()
+    assert policy.n_vetoed_steps == 0
+
+
+@pytest.mark.parametrize(("when", "noisy", "vetoed"), [("stochastic", False, False), ("stochastic", True, True)])
+def test_policy_support_when_stochastic_waits_for_two_outcomes(when: str, noisy: bool, vetoed: bool) -> None:
+    transitions = [(0, 0, -1.0, 1, True), (0, 1, 1.0, 2, True)]
+    if noisy:  # (s3, 0) has two outcomes: p̂ now looks stochastic somewhere in the graph
+        transitions += [(3, 0, 0.0, 1, True), (3, 0, 0.0, 2, True)]
+    g = graph_of(transitions, policy_support=1.0, policy_support_when=when)
+    assert g.looks_stochastic() == noisy
+    policy = GraphBehaviourPolicy(g, None, Proportional(0, [0.95, 0.05]), np.random.default_rng(0))
+    np.testing.assert_array_equal(policy(obs(0)), [0 if vetoed else 1])
+
+
+def test_policy_support_needs_a_policy_that_gives_probabilities() -> None:
+    g = graph_of([(0, 1, 1.0, 2, True)], policy_support=1.0)
+    with pytest.raises(ValueError, match="needs discrete actions and a fallback policy with action_probabilities"):
+        GraphBehaviourPolicy(g, None, Recorder(0), np.random.default_rng(0))
 
 
 @pytest.mark.parametrize(("fresh", "expected"), [(False, 0), (True, 1)])

@@ -64,6 +64,12 @@ def test_config_describes_every_field() -> None:
             ("--set", "transfer.graph.untried_value=inf"),
             "GraphConfig.untried_value: expected None or a finite value, got inf",
         ),
+        (("--set", "transfer.graph.policy_support=-1"), "GraphConfig.policy_support: expected a finite value >= 0"),
+        (
+            ("--set", "transfer.graph.policy_support=5", "--methods", "ours"),
+            "GraphConfig.policy_support: expected at most the number of actions (4), got 5.0",
+        ),
+        (("--set", "transfer.graph.policy_support_when=never"), "'transfer.graph.policy_support_when': expected"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, args: tuple[str, ...], message: str) -> None:

@@ -761,6 +761,11 @@ def test_add_many_rejects_bad_input() -> None:
         ("exact_self_loops", 1),
         ("backup_before_acting", "yes"),
         ("min_evidence_when", "sometimes"),
+        ("policy_support", -0.5),
+        ("policy_support", math.nan),
+        ("policy_support", math.inf),
+        ("policy_support", True),
+        ("policy_support_when", "never"),
     ],
 )
 def test_config_validation(field: str, value: object) -> None:

@@ -140,6 +140,27 @@ def test_bad_budgets_exit_2(tmp_path: Path, budgets: str) -> None:
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--set", "domains.continuous_actions=true"], "policy_support: needs discrete actions"),
+        # The method sets policy_support itself (1.0), so a --set of it applies to a method that does not: ours.
+        (["--methods", "ours", "--set", "transfer.graph.policy_support=6"], "at most the number of actions (5), got 6"),
+        (
+            ["--methods", "ours", "--budgets", "100", "--set", "transfer.graph.policy_support=6"],
+            "at most the number of actions (5)",
+        ),
+    ],
+)
+def test_a_policy_support_that_cannot_work_exits_2_before_any_run(
+    tmp_path: Path, extra: list[str], message: str
+) -> None:
+    args = ["highway", "--preset", "smoke", "--methods", "ours-filtered-supported", "--out", str(tmp_path / "o")]
+    res = CliRunner().invoke(app, args + extra)
+    assert res.exit_code == 2 and message in res.output, res.output
+    assert "Traceback" not in res.output and not (tmp_path / "o").exists()
+
+
 def test_references_are_stored_with_the_source_data(tmp_path: Path) -> None:
     hw.source_data(TINY, tmp_path)
     refs = hw.source_references(TINY, tmp_path)

@@ -314,6 +314,24 @@ def test_act_discrete_batch_in_batch_out(algo: str) -> None:
 
 
 @pytest.mark.parametrize("algo", ALGOS)
+def test_action_probabilities_are_the_policy_act_samples_from(algo: str) -> None:
+    learner = build(algo, "discrete")
+    obs = np.random.default_rng(1).standard_normal((64, 4)).astype(np.float32)
+    probs = learner.action_probabilities(obs)
+    assert probs.shape == (64, 3) and probs.dtype == np.float64
+    np.testing.assert_allclose(probs.sum(axis=1), 1.0, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(learner.act(obs), probs.argmax(axis=1))  # the mode
+    with torch.no_grad():
+        logits = learner.actor(torch.from_numpy(obs)).double()
+    np.testing.assert_allclose(probs, torch.softmax(logits, dim=-1).numpy(), rtol=1e-6)
+    policy = learner.as_policy(False, np.random.default_rng(0))
+    np.testing.assert_array_equal(policy.action_probabilities(obs), probs)
+    assert policy.action_offset == 0
+    with pytest.raises(ValueError, match="only defined for discrete actions"):
+        build(algo, "continuous").action_probabilities(obs)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
 def test_act_continuous_is_in_env_units_and_bounds(algo: str) -> None:
     learner = build(algo, "continuous")
     obs = np.random.default_rng(0).standard_normal((50, 4)).astype(np.float32) * 100

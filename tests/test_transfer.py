@@ -16,6 +16,7 @@ from shiftrl.graph import SAFE_COLLECTION, GraphConfig
 from shiftrl.transfer import (
     DEFER_EVIDENCE,
     METHODS,
+    SUPPORT,
     TransferConfig,
     compose_training_data,
     correct_source,
@@ -135,6 +136,12 @@ def test_bounded_methods_use_the_correction_config() -> None:
     noisy = METHODS["ours-filtered-defer-stochastic"]
     assert noisy.correction_config(base) == base and noisy.collector == "graph"
     assert noisy.graph_config(graph) == replace(graph, min_evidence=DEFER_EVIDENCE, min_evidence_when="stochastic")
+    supported = METHODS["ours-filtered-supported"]
+    assert supported.correction_config(base) == base and supported.collector == "graph"
+    assert supported.graph_config(graph) == replace(
+        noisy.graph_config(graph), policy_support=SUPPORT, policy_support_when="stochastic"
+    )
+    assert SUPPORT == 1.0  # a uniform choice's probability: not a tuned value
     assert METHODS["ours-filtered"].graph_config(graph) is graph
     assert METHODS["ours-no-intrinsic"].graph_config(graph) == replace(graph, alpha=0.0)
     safe = replace(graph, **SAFE_COLLECTION)
@@ -249,6 +256,18 @@ def test_defer_stochastic_is_ours_filtered_on_a_deterministic_gridworld() -> Non
         record.pop("method")
     assert json.dumps(noisy, sort_keys=True) == json.dumps(plain, sort_keys=True)
     assert json.dumps(noisy, sort_keys=True) != json.dumps(defer, sort_keys=True)
+
+
+def test_supported_is_ours_filtered_on_a_deterministic_gridworld() -> None:
+    # No pair of the gridworld graph has two outcomes, so policy_support_when = "stochastic" never asks the
+    # learned policy: the record is ours-filtered's, with a zero veto count beside it.
+    supported = run_gridworld(SMOKE.with_method("ours-filtered-supported"), 1)
+    plain = run_gridworld(SMOKE.with_method("ours-filtered"), 1)
+    collecting = supported["iterations"][1:]
+    assert collecting and all(row.pop("graph_vetoed_steps") == 0 for row in collecting)
+    for record in (supported, plain):
+        record.pop("method")
+    assert json.dumps(supported, sort_keys=True) == json.dumps(plain, sort_keys=True)
 
 
 def test_every_method_sees_the_same_data() -> None:

@@ -42,7 +42,9 @@ def policy_supports(probabilities: np.ndarray, actions: np.ndarray, support: flo
     p = np.asarray(probabilities)
     a = np.asarray(actions)
     if p.ndim != 2 or p.shape[1] < 1 or p.dtype.kind != "f":
-        raise ValueError(f"policy_supports: expected float probabilities of shape (B, n_actions), got {p.dtype} {p.shape}")
+        raise ValueError(
+            f"policy_supports: expected float probabilities of shape (B, n_actions), got {p.dtype} {p.shape}"
+        )
     if a.shape != (len(p),) or a.dtype.kind not in "iu":
         raise ValueError(f"policy_supports: expected {len(p)} integer actions (one per row), got {a.dtype} {a.shape}")
     if not np.isfinite(p).all():

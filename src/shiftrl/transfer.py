@@ -27,9 +27,11 @@ from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
 __all__ = [
     "DEFER_EVIDENCE",
     "METHODS",
+    "SUPPORT",
     "MethodSpec",
     "TransferConfig",
     "TransferResult",
+    "check_policy_support",
     "compose_training_data",
     "correct_source",
     "relabel_source",
@@ -357,6 +359,27 @@ def _spaces(env: Any) -> tuple[gym.spaces.Space[Any], gym.spaces.Space[Any]]:
     return env.observation_space, env.action_space
 
 
+def check_policy_support(config: TransferConfig, action_space: gym.spaces.Space[Any]) -> None:
+    """Raise ``ValueError`` unless ``config``'s method can apply its ``GraphConfig.policy_support`` to ``action_space``.
+
+    Called by :func:`run_transfer` and, before any run starts, by the sweeps (so a bad value exits with one line).
+    """
+    spec = METHODS[config.method]
+    graph = spec.graph_config(config.graph)
+    if spec.collector != "graph" or graph.policy_support == 0:
+        return
+    if not isinstance(action_space, gym.spaces.Discrete):
+        raise ValueError(
+            f"GraphConfig.policy_support: needs discrete actions (π(a|s) as a probability), got {action_space}"
+        )
+    n = int(action_space.n)
+    if graph.policy_support > n:
+        raise ValueError(
+            f"GraphConfig.policy_support: expected at most the number of actions ({n}), got "
+            f"{graph.policy_support!r} (π(a|s) >= {graph.policy_support!r}/{n} supports no action)"
+        )
+
+
 # -------------------------------------------------------------------------------------------- Algorithm 2
 def run_transfer(
     source: TransitionDataset | Any,
@@ -387,6 +410,7 @@ def run_transfer(
     learner = make_learner(config.learner, obs_space, act_space, config.learner_config, seed=seed)
     n_obs = int(np.prod(source.obs_shape))
     classifier = DomainClassifier(n_obs, act_space, config.classifier, seed=seed) if spec.needs_classifier else None
+    check_policy_support(config, act_space)
     graph_cfg = spec.graph_config(config.graph)
     correction = spec.correction_config(config.correction)
     target, graph, log = initial_target, None, _RunLog(config, seed)

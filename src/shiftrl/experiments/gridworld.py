@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from shiftrl.classifiers import ClassifierConfig
@@ -43,7 +44,7 @@ from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.graph import SAFE_COLLECTION, GraphConfig
 from shiftrl.learners import AWACConfig
-from shiftrl.transfer import TransferConfig, run_transfer
+from shiftrl.transfer import TransferConfig, check_policy_support, run_transfer
 
 __all__ = [
     "EXPERIMENT",
@@ -403,4 +404,9 @@ def sweep(
     return run_experiment(EXPERIMENT, preset=preset, methods=methods, seeds=seeds, out=out, base=base, **kwargs)
 
 
-EXPERIMENT = Experiment(name="gridworld", presets=PRESETS, run_fn=run_gridworld, report=report)
+def check(config: GridworldConfig) -> None:
+    """Fail before any run where ``config`` cannot run (the grid's 4 actions and ``GraphConfig.policy_support``)."""
+    check_policy_support(config.transfer, gym.spaces.Discrete(4))
+
+
+EXPERIMENT = Experiment(name="gridworld", presets=PRESETS, run_fn=run_gridworld, report=report, check=check)

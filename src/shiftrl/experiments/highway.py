@@ -50,7 +50,7 @@ from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.graph import BinsStrategy, GraphConfig, KBinsEmbedding
 from shiftrl.learners import AWACConfig, SACConfig, train_online
-from shiftrl.transfer import TransferConfig, run_transfer
+from shiftrl.transfer import TransferConfig, check_policy_support, run_transfer
 
 __all__ = [
     "CACHE_ENV",
@@ -634,4 +634,13 @@ def sweep(
     return run_experiment(EXPERIMENT, preset=preset, methods=methods, seeds=seeds, out=out, **kwargs)
 
 
-EXPERIMENT = Experiment(name="highway", presets=PRESETS, run_fn=run_highway, report=report)
+def check(config: HighwayConfig) -> None:
+    """Fail before any run where ``config`` cannot run (``GraphConfig.policy_support`` and the action space)."""
+    from highway_env.envs.common.action import DiscreteMetaAction
+
+    n_meta = len(DiscreteMetaAction.ACTIONS_ALL)  # the action space of "DiscreteMetaAction" (5)
+    space = gym.spaces.Box(-1.0, 1.0, (2,)) if config.domains.continuous_actions else gym.spaces.Discrete(n_meta)
+    check_policy_support(config.transfer, space)
+
+
+EXPERIMENT = Experiment(name="highway", presets=PRESETS, run_fn=run_highway, report=report, check=check)

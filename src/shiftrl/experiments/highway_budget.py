@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from shiftrl._io import atomic_write_bytes, atomic_write_text
-from shiftrl.experiments.highway import PRESETS, HighwayConfig, run_highway
+from shiftrl.experiments.highway import PRESETS, HighwayConfig, check, run_highway
 from shiftrl.experiments.runner import RunSpec
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.transfer import METHODS
@@ -183,4 +183,4 @@ def report(out: Path) -> dict[str, Path]:
     return written
 
 
-EXPERIMENT = Experiment(name="highway-budget", presets=PRESETS, run_fn=run_highway, report=report)
+EXPERIMENT = Experiment(name="highway-budget", presets=PRESETS, run_fn=run_highway, report=report, check=check)

@@ -33,6 +33,8 @@ class Experiment:
     """Module-level ``run_fn(config, seed[, progress]) -> record``."""
     report: Callable[[Path], dict[str, Path]]
     """Rebuild ``table.md`` and the figures of a sweep directory."""
+    check: Callable[[Any], None] | None = None
+    """``check(config)`` raises ``ValueError`` for a run config that cannot run, before any run of a sweep starts."""
 
 
 _EXPERIMENTS: dict[str, str] = {
@@ -99,6 +101,9 @@ def run_experiment(
         specs = expand(config, methods, seeds)
     else:
         specs = [RunSpec(config=config.with_method(m), seed=s) for m in methods for s in seeds]
+    if exp.check is not None:
+        for spec in specs:
+            exp.check(spec.config)
     sweep_config = {
         "experiment": exp.name,
         "preset": preset,
