@@ -276,6 +276,25 @@ def test_untried_action_prior_enters_eq8_and_the_greedy_choice() -> None:
     assert online.q_values(0)[0] == pytest.approx(-0.55)
 
 
+def test_intrinsic_bonus_only_while_the_graph_looks_stochastic() -> None:
+    # s0 --a0--> s1 three times (terminal, r = 0); ΣN = 4, N(s1) = 3: eq. 7 pays α·√4/(1 + 3) = 0.05 (α = 0.1).
+    data: list[Transition] = [(0, 0, 0.0, 1, True)] * 3 + [(1, 1, 0.0, 2, True)]
+    printed = build(data, GraphConfig(alpha=0.1, solve_tol=1e-13))
+    printed.solve()
+    assert printed.q_values(0) == {0: pytest.approx(0.05)}
+    gated = build(data, GraphConfig(alpha=0.1, intrinsic_when="stochastic", solve_tol=1e-13))
+    gated.solve()
+    assert not gated.looks_stochastic() and gated.q_values(0) == {0: 0.0}  # one outcome per pair: r̂ = r_env
+    # A second outcome of (s0, a0) is noise in p̂: the bonus is paid again, eq. 7 as printed.
+    # ΣN = 5; p̂ = 3/4 to s1 (N = 3), 1/4 to s3 (N = 1): Q = 0.1·√5·(3/4 · 1/4 + 1/4 · 1/2).
+    gated.add(0, 0, 0.0, 3, True)
+    gated.solve()
+    assert gated.looks_stochastic()
+    assert gated.q_values(0) == {0: pytest.approx(0.1 * math.sqrt(5) * (0.75 / 4 + 0.25 / 2))}
+    with pytest.raises(ValueError, match=r"GraphConfig.intrinsic_when: expected 'always' or 'stochastic', got 'x'"):
+        GraphConfig(intrinsic_when="x")  # type: ignore[arg-type]
+
+
 def test_a_new_action_raises_every_other_vertex_to_the_prior() -> None:
     g = build([(0, 0, -1.0, 1, True), (1, 0, -1.0, 0, True)], GraphConfig(alpha=0.0, untried_value=-0.5))
     g.update_pairs(np.array([0, 1]), np.array([0, 0]))

@@ -151,6 +151,8 @@ def test_bounded_methods_use_the_correction_config() -> None:
     assert METHODS["ours-stale-loops"].graph_config(safe) == replace(
         safe, exact_self_loops=False, backup_before_acting=False
     )
+    assert METHODS["ours-count-bonus"].graph_config(safe) == replace(safe, intrinsic_when="always")
+    assert safe.intrinsic_when == "stochastic"  # the gridworld default: eq. 7's bonus only where p̂ shows noise
     data = compose_training_data(
         METHODS["ours-filtered"],
         tiny(6, 1.0),

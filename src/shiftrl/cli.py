@@ -134,8 +134,8 @@ MethodsOpt = Annotated[
     typer.Option(
         help="Comma-separated methods: source, target, darc, ours; the paper's ablations ours-no-intrinsic, "
         "ours-no-filter, ours-no-reward-mod; ours with the safe-collection remedies undone, all "
-        "(ours-printed-graph) or one (ours-no-untried, ours-loop-bonus, ours-stale-loops); the bounded method "
-        "ours-filtered with its ablations darc-filtered, ours-filtered-no-filter, ours-filtered-eq14, "
+        "(ours-printed-graph) or one (ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus); "
+        "the bounded method ours-filtered with its ablations darc-filtered, ours-filtered-no-filter, ours-filtered-eq14, "
         "ours-filtered-standardized, ours-filtered-clipped, ours-filtered-absolute-eta; ours-filtered-defer, whose "
         "graph leaves greedy choices resting on fewer than 5 transitions to the learned policy, and "
         "ours-filtered-defer-stochastic, which does so only where the graph's dynamics look stochastic; "

@@ -111,6 +111,7 @@ METHODS: dict[str, MethodSpec] = {
     "ours-stale-loops": MethodSpec(
         True, True, reward_mod=True, collector="graph", graph=_printed("exact_self_loops", "backup_before_acting")
     ),
+    "ours-count-bonus": MethodSpec(True, True, reward_mod=True, collector="graph", graph=_printed("intrinsic_when")),
     # Bounded uses of the classifiers (beyond the paper; docs/method.md): `TransferConfig.correction`.
     "ours-filtered": MethodSpec(True, True, reward_mod=True, collector="graph", correction=()),
     "ours-filtered-no-filter": MethodSpec(
@@ -170,9 +171,10 @@ class TransferConfig:
 
     method: str = "ours"
     """One of: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod,
-    ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-filtered, ours-filtered-no-filter,
-    ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped, ours-filtered-absolute-eta, darc-filtered,
-    ours-filtered-defer, ours-filtered-defer-stochastic, ours-filtered-supported."""
+    ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus, ours-filtered,
+    ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
+    ours-filtered-absolute-eta, darc-filtered, ours-filtered-defer, ours-filtered-defer-stochastic,
+    ours-filtered-supported."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000

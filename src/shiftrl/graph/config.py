@@ -26,6 +26,17 @@ class GraphConfig:
     """Weight α of the count-based intrinsic reward in r̂ = r_env + α·r_int (eq. 7). The paper gives no value;
     r_int is √(#transitions)/(1+N(s')), i.e. ~150 for a once-visited state among 100k, so α must be small."""
 
+    intrinsic_when: Literal["always", "stochastic"] = "always"
+    """When eq. 7's count bonus is paid. ``"always"`` (the default): eq. 7 as printed. ``"stochastic"``: only while
+    the graph's p̂ gives some pair two or more outcomes (:meth:`~shiftrl.graph.TransitionGraph.looks_stochastic`,
+    the gate of ``min_evidence_when``); in a graph where every pair has one outcome, r̂ = r_env. Why: where every
+    recorded pair has a single outcome, a visited pair's outcome is known, and visiting its state again teaches
+    nothing; what is unknown is the untried actions, which ``untried_value`` values. The bonus then pays the agent
+    to walk back into rarely visited but fully known places — on the ``comb`` layout, dead-end teeth near S — and
+    at ``α·√(ΣN)/(1 + N)`` ≈ 3.3/(1 + N) per step with 110k transitions it outweighs the −0.1 step cost and every
+    untried action (``ours`` at α = 0.01 never got past column 26 of 33 in two seeds; with no bonus the graph tried
+    every reachable pair in two iterations and found the goal; docs/results.md, Session 10)."""
+
     gamma: float = 0.99
     """Discount γ of the graph's value iteration (eq. 8); strictly below 1 so cycles converge."""
 
@@ -155,6 +166,7 @@ class GraphConfig:
             ("eta", 0.0 <= self.eta < 1.0, "a probability in [0, 1)"),
             ("alpha", math.isfinite(self.alpha) and self.alpha >= 0.0, "a finite value >= 0"),
             ("gamma", 0.0 <= self.gamma < 1.0, "a discount in [0, 1)"),
+            ("intrinsic_when", self.intrinsic_when in ("always", "stochastic"), "'always' or 'stochastic'"),
             ("target_overrides_source", isinstance(self.target_overrides_source, bool), "a bool"),
             ("self_loop_bonus", isinstance(self.self_loop_bonus, bool), "a bool"),
             ("exact_self_loops", isinstance(self.exact_self_loops, bool), "a bool"),
@@ -212,6 +224,7 @@ SAFE_COLLECTION: Mapping[str, Any] = MappingProxyType(
         "self_loop_bonus": False,
         "exact_self_loops": True,
         "backup_before_acting": True,
+        "intrinsic_when": "stochastic",
     }
 )
 """The safe-collection remedies of docs/method.md as :class:`GraphConfig` overrides (``replace(cfg, **SAFE_COLLECTION)``).

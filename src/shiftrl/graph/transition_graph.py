@@ -444,7 +444,9 @@ class TransitionGraph:
     # ---------------------------------------------------------------- eq. 6–8 on the stored graph
     def _edge_rewards(self, edges: np.ndarray) -> np.ndarray:
         """``r̂`` (eq. 7) of the given edges from the current counts (no bonus on self-loops if so configured)."""
-        mean_env = self._e_rsum.data[edges] / self._e_count.data[edges]
+        mean_env: np.ndarray = self._e_rsum.data[edges] / self._e_count.data[edges]
+        if self.config.intrinsic_when == "stochastic" and not self.looks_stochastic():
+            return mean_env  # GraphConfig.intrinsic_when: a graph with one outcome per pair pays no novelty
         dst = self._e_dst.data[edges]
         bonus = intrinsic_reward(self._v_visits.data[dst], total_visits=self._n_transitions)
         if not self.config.self_loop_bonus:
