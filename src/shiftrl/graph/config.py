@@ -229,7 +229,7 @@ SAFE_COLLECTION: Mapping[str, Any] = MappingProxyType(
 )
 """The safe-collection remedies of docs/method.md as :class:`GraphConfig` overrides (``replace(cfg, **SAFE_COLLECTION)``).
 
-The gridworld presets use them (chosen on the shipped layouts paper, detour, disjoint and maze: docs/results.md,
-issue 14). ``GraphConfig()`` itself keeps eq. 7, eq. 8 and Algorithm 1 as printed, so that a stored config that
+The gridworld presets use them (chosen on the shipped layouts paper, detour, disjoint and maze, and
+``intrinsic_when`` on all five with comb: docs/results.md, issue 14 and Session 10). ``GraphConfig()`` itself keeps eq. 7, eq. 8 and Algorithm 1 as printed, so that a stored config that
 predates a field means what it meant when it ran; the highway presets keep them as printed too, because the
 remedies were not measured there (docs/results_highway.md)."""
