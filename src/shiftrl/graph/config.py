@@ -34,7 +34,7 @@ class GraphConfig:
     nothing; what is unknown is the untried actions, which ``untried_value`` values. The bonus then pays the agent
     to walk back into rarely visited but fully known places — on the ``comb`` layout, dead-end teeth near S — and
     at ``α·√(ΣN)/(1 + N)`` ≈ 3.3/(1 + N) per step with 110k transitions it outweighs the −0.1 step cost and every
-    untried action (``ours`` at α = 0.01 never got past column 26 of 33 in two seeds; with no bonus the graph tried
+    untried action (``ours`` at α = 0.01 never got past column 25 of 33 on seed 0; with no bonus the graph tried
     every reachable pair in two iterations and found the goal; docs/results.md, Session 10)."""
 
     gamma: float = 0.99
@@ -230,6 +230,7 @@ SAFE_COLLECTION: Mapping[str, Any] = MappingProxyType(
 """The safe-collection remedies of docs/method.md as :class:`GraphConfig` overrides (``replace(cfg, **SAFE_COLLECTION)``).
 
 The gridworld presets use them (chosen on the shipped layouts paper, detour, disjoint and maze, and
-``intrinsic_when`` on all five with comb: docs/results.md, issue 14 and Session 10). ``GraphConfig()`` itself keeps eq. 7, eq. 8 and Algorithm 1 as printed, so that a stored config that
-predates a field means what it meant when it ran; the highway presets keep them as printed too, because the
+``intrinsic_when`` on all five with comb: docs/results.md, issue 14 and Session 10). ``GraphConfig()`` itself
+keeps eq. 7, eq. 8 and Algorithm 1 as printed, so that a stored config that predates a field means what it meant
+when it ran; the highway presets keep them as printed too, because the
 remedies were not measured there (docs/results_highway.md)."""
