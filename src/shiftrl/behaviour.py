@@ -214,10 +214,6 @@ class GraphBehaviourPolicy:
             raise TypeError(f"embedding.keys: expected int64 keys of shape ({len(observations)},), got {keys.shape}")
         return keys.astype(np.int64, copy=False)
 
-    def _support_applies(self) -> bool:
-        cfg = self.graph.config
-        return cfg.policy_support_when == "always" or self.graph.looks_stochastic()
-
     def __call__(self, observations: np.ndarray) -> np.ndarray:
         """Algorithm 1, lines 16–20, for a batch ``(B, *obs_shape)``."""
         obs = np.asarray(observations)
@@ -228,7 +224,11 @@ class GraphBehaviourPolicy:
         if self.graph.config.backup_before_acting and self.config.learn_online:
             self.graph.backup_vertices(keys)  # act on fresh values (GraphConfig.backup_before_acting)
         greedy, found = self.graph.greedy_actions(keys, self.rng)
-        if self._probabilities is not None and found.any() and self._support_applies():
+        if (
+            self._probabilities is not None
+            and found.any()
+            and self.graph.rule_applies(self.graph.config.policy_support_when)
+        ):
             # GraphConfig.policy_support: the learned policy vetoes greedy actions it gives too little probability.
             rows = np.flatnonzero(found)
             probs = np.asarray(self._probabilities(obs[rows]))

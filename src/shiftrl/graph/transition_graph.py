@@ -15,7 +15,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -245,6 +245,11 @@ class TransitionGraph:
             self._sa_changed.data[changed] = False
         return self._n_stochastic_pairs > 0
 
+    def rule_applies(self, when: Literal["always", "stochastic"]) -> bool:
+        """Whether a rule gated by a ``GraphConfig.*_when`` value applies now: ``"always"``, or ``"stochastic"`` only
+        while :meth:`looks_stochastic` (``min_evidence_when``, ``policy_support_when``, ``intrinsic_when``)."""
+        return when == "always" or self.looks_stochastic()
+
     def greedy_actions(self, keys: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """``argmax`` of Q over the recorded actions at each key (Algorithm 1, line 17), ties broken by ``rng``.
 
@@ -275,7 +280,7 @@ class TransitionGraph:
         hit_rows = rows[owner[order[last]]]
         actions[hit_rows] = self._actions.keys[self._sa_action.data[winners]]
         found[hit_rows] = True
-        if self.config.min_evidence > 1 and (self.config.min_evidence_when == "always" or self.looks_stochastic()):
+        if self.config.min_evidence > 1 and self.rule_applies(self.config.min_evidence_when):
             # GraphConfig.min_evidence: a greedy pair whose p̂ rests on too few transitions leaves the state to the
             # learned policy (found False), as an unknown state would; an untried pick below overrides this.
             evidence = pair_evidence(
@@ -445,7 +450,7 @@ class TransitionGraph:
     def _edge_rewards(self, edges: np.ndarray) -> np.ndarray:
         """``r̂`` (eq. 7) of the given edges from the current counts (no bonus on self-loops if so configured)."""
         mean_env: np.ndarray = self._e_rsum.data[edges] / self._e_count.data[edges]
-        if self.config.intrinsic_when == "stochastic" and not self.looks_stochastic():
+        if not self.rule_applies(self.config.intrinsic_when):
             return mean_env  # GraphConfig.intrinsic_when: a graph with one outcome per pair pays no novelty
         dst = self._e_dst.data[edges]
         bonus = intrinsic_reward(self._v_visits.data[dst], total_visits=self._n_transitions)
