@@ -43,7 +43,7 @@ from shiftrl.envs.gridworld import (
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.graph import SAFE_COLLECTION, GraphConfig
-from shiftrl.learners import AWACConfig
+from shiftrl.learners import AWACConfig, IQLConfig
 from shiftrl.transfer import TransferConfig, check_policy_support, run_transfer
 
 __all__ = [
@@ -249,11 +249,25 @@ transitions got Δr > 0.1 with the symmetric clip, and DARC's final policy oscil
 """
 
 
+GRID_LEARNER = "iql"
+"""The gridworld presets' offline learner, shared by every method of a sweep: IQL, not the paper's AWAC.
+
+Why (docs/method.md, "IQL as the gridworld's learner"): on ``comb`` AWAC's greedy policy found the route to G in
+the collected data and lost it again with more updates — on the target data alone as well (Session 10's probe) —
+because its critic bootstraps from E_π Q̄(s', ·), and π puts mass on actions no transition of the data ever took
+(untrained, one-hot inputs). IQL's value is an expectile over the data's actions only. At IQL's own defaults
+(τ = 0.7, β = 3), on the same 2×64 networks; nothing tuned. ``--set transfer.learner=awac`` is the paper's learner
+with the same networks.
+"""
+
+
 def _preset(**transfer: Any) -> TransferConfig:
-    # The gridworld is tabular: identity keys for φ, and 2×64 AWAC networks (a one-hot of ≤ 144 cells; the paper
+    # The gridworld is tabular: identity keys for φ, and 2×64 networks (a one-hot of ≤ 144 cells; the paper
     # specifies 2×256 only for highway). Shared by every method of a sweep. The graph collects with the
     # safe-collection remedies (ours-printed-graph is Algorithm 1 as printed): chosen on every shipped layout.
     transfer.setdefault("graph", GraphConfig(embedding="identity", **SAFE_COLLECTION))
+    transfer.setdefault("learner", GRID_LEARNER)
+    transfer.setdefault("iql", IQLConfig(hidden_sizes=(64, 64)))
     transfer.setdefault("awac", AWACConfig(hidden_sizes=(64, 64)))
     transfer.setdefault("classifier", GRID_CLASSIFIER)
     transfer.setdefault("initial_learner_steps", 3000)
@@ -280,6 +294,7 @@ PRESETS: dict[str, GridworldConfig] = {
             learner_steps_per_iteration=20,
             eval_episodes=1,
             classifier=ClassifierConfig(hidden_sizes=(32, 32), steps=50, update_steps=20),
+            iql=IQLConfig(hidden_sizes=(32, 32)),
             awac=AWACConfig(hidden_sizes=(32, 32)),
         ),
     ),
