@@ -554,3 +554,22 @@ def test_comb_is_large_and_random_target_data_never_reaches_its_opening() -> Non
         assert len(data) == 10_000
         cells = cell_of(np.concatenate([data.observations, data.next_observations]), target.width)
         assert not ((cells[:, 0] == 1) & (cells[:, 1] == 28)).any(), seed
+
+
+@pytest.mark.parametrize("name", ["paper", "quick", "smoke"])
+def test_presets_learn_with_iql_and_awac_is_one_override_away(name: str) -> None:
+    from shiftrl.config import apply_overrides
+    from shiftrl.experiments.gridworld import PRESETS
+    from shiftrl.learners import AWACLearner, IQLConfig, IQLLearner, make_learner
+
+    env = GridWorld(layout="paper:target")
+    transfer = PRESETS[name].transfer
+    assert transfer.learner == "iql" and isinstance(transfer.learner_config, IQLConfig)
+    # The paper's learner on the same networks, so that `--set transfer.learner=awac` changes only the algorithm.
+    assert transfer.iql.hidden_sizes == transfer.awac.hidden_sizes
+    assert transfer.iql == IQLConfig(hidden_sizes=transfer.iql.hidden_sizes)  # IQL's own defaults otherwise
+    learner = make_learner(transfer.learner, env.observation_space, env.action_space, transfer.learner_config)
+    assert isinstance(learner, IQLLearner)
+    awac = apply_overrides(PRESETS[name], ["transfer.learner=awac"]).transfer
+    learner = make_learner(awac.learner, env.observation_space, env.action_space, awac.learner_config)
+    assert isinstance(learner, AWACLearner)

@@ -252,12 +252,11 @@ transitions got Δr > 0.1 with the symmetric clip, and DARC's final policy oscil
 GRID_LEARNER = "iql"
 """The gridworld presets' offline learner, shared by every method of a sweep: IQL, not the paper's AWAC.
 
-Why (docs/method.md, "IQL as the gridworld's learner"): on ``comb`` AWAC's greedy policy found the route to G in
-the collected data and lost it again with more updates — on the target data alone as well (Session 10's probe) —
-because its critic bootstraps from E_π Q̄(s', ·), and π puts mass on actions no transition of the data ever took
-(untrained, one-hot inputs). IQL's value is an expectile over the data's actions only. At IQL's own defaults
-(τ = 0.7, β = 3), on the same 2×64 networks; nothing tuned. ``--set transfer.learner=awac`` is the paper's learner
-with the same networks.
+Why (docs/method.md, "The gridworld's learner"): on ``comb`` the collected data hold the route to G, and AWAC's
+greedy policy learns it and loses it again with more updates, on the target data alone as well (Session 10's
+probe). AWAC's critic bootstraps from E_π Q̄(s', ·), so it evaluates actions the data never took at s'; IQL's
+value is an expectile over the data's own actions and never does. At IQL's own defaults (τ = 0.7, β = 3), on the
+same 2×64 networks: nothing tuned. ``--set transfer.learner=awac`` is the paper's learner on the same networks.
 """
 
 
