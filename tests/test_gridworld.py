@@ -557,19 +557,22 @@ def test_comb_is_large_and_random_target_data_never_reaches_its_opening() -> Non
 
 
 @pytest.mark.parametrize("name", ["paper", "quick", "smoke"])
-def test_presets_learn_with_iql_and_awac_is_one_override_away(name: str) -> None:
-    from shiftrl.config import apply_overrides
-    from shiftrl.experiments.gridworld import PRESETS
-    from shiftrl.learners import AWACLearner, IQLConfig, IQLLearner, make_learner
+def test_presets_learn_with_awac_and_paper_iql_changes_only_the_learner(name: str) -> None:
+    from dataclasses import replace
+
+    from shiftrl.experiments.gridworld import GRID_IQL, PRESETS
+    from shiftrl.learners import AWACConfig, AWACLearner, IQLConfig, IQLLearner, make_learner
 
     env = GridWorld(layout="paper:target")
     transfer = PRESETS[name].transfer
-    assert transfer.learner == "iql" and isinstance(transfer.learner_config, IQLConfig)
-    # The paper's learner on the same networks, so that `--set transfer.learner=awac` changes only the algorithm.
-    assert transfer.iql.hidden_sizes == transfer.awac.hidden_sizes
-    assert transfer.iql == IQLConfig(hidden_sizes=transfer.iql.hidden_sizes)  # IQL's own defaults otherwise
+    assert transfer.learner == "awac" and isinstance(transfer.learner_config, AWACConfig)  # the paper's learner
     learner = make_learner(transfer.learner, env.observation_space, env.action_space, transfer.learner_config)
-    assert isinstance(learner, IQLLearner)
-    awac = apply_overrides(PRESETS[name], ["transfer.learner=awac"]).transfer
-    learner = make_learner(awac.learner, env.observation_space, env.action_space, awac.learner_config)
     assert isinstance(learner, AWACLearner)
+    if name != "paper":
+        return
+    iql = PRESETS["paper-iql"]
+    # The same sweep but for the learner, which is IQL at its own defaults on AWAC's widths.
+    assert GRID_IQL == IQLConfig(hidden_sizes=transfer.awac.hidden_sizes)
+    assert iql == replace(PRESETS["paper"], transfer=replace(transfer, learner="iql", iql=GRID_IQL))
+    learner = make_learner("iql", env.observation_space, env.action_space, iql.transfer.learner_config)
+    assert isinstance(learner, IQLLearner)

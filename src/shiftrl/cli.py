@@ -129,6 +129,13 @@ def _run_guarded(fn: Any, *args: Any, **kwargs: Any) -> Any:
 
 
 PresetOpt = Annotated[str, typer.Option(help="Budget preset: paper (the paper's budgets), quick, smoke.")]
+GridPresetOpt = Annotated[
+    str,
+    typer.Option(
+        help="Budget preset: paper (the paper's budgets and learner, AWAC), paper-iql (the same with IQL as every "
+        "method's learner; docs/method.md), quick, smoke."
+    ),
+]
 MethodsOpt = Annotated[
     str,
     typer.Option(
@@ -183,7 +190,7 @@ def gridworld(
     target_layout: Annotated[Path | None, typer.Option(help="Target layout file (with --source-layout).")] = None,
     methods: MethodsOpt = "source,target,darc,ours",
     seeds: SeedsOpt = "0,1,2,3,4",
-    preset: PresetOpt = "paper",
+    preset: GridPresetOpt = "paper",
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/gridworld"),
     backend: BackendOpt = "local",
     address: AddressOpt = None,

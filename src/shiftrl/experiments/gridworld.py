@@ -249,14 +249,13 @@ transitions got Δr > 0.1 with the symmetric clip, and DARC's final policy oscil
 """
 
 
-GRID_LEARNER = "iql"
-"""The gridworld presets' offline learner, shared by every method of a sweep: IQL, not the paper's AWAC.
+GRID_IQL = IQLConfig(hidden_sizes=(64, 64))
+"""IQL at its own defaults (τ = 0.7, β = 3) on the presets' 2×64 networks: the learner of the ``paper-iql`` preset.
 
-Why (docs/method.md, "The gridworld's learner"): on ``comb`` the collected data hold the route to G, and AWAC's
-greedy policy learns it and loses it again with more updates, on the target data alone as well (Session 10's
-probe). AWAC's critic bootstraps from E_π Q̄(s', ·), so it evaluates actions the data never took at s'; IQL's
-value is an expectile over the data's own actions and never does. At IQL's own defaults (τ = 0.7, β = 3), on the
-same 2×64 networks: nothing tuned. ``--set transfer.learner=awac`` is the paper's learner on the same networks.
+A named choice, not the default: the presets keep the paper's AWAC. Measured side by side in docs/results.md,
+Session 11 — on ``comb`` ``ours-filtered-supported`` reaches the optimum in 5 of 5 seeds with IQL (3 with AWAC),
+but darc and ``ours``, whose learners see every source transition with r + Δr, do worse with it (darc on ``maze``
+0 of 5 against 3 of 5), and on the development layouts IQL improves no method; so it does not become the default.
 """
 
 
@@ -265,8 +264,6 @@ def _preset(**transfer: Any) -> TransferConfig:
     # specifies 2×256 only for highway). Shared by every method of a sweep. The graph collects with the
     # safe-collection remedies (ours-printed-graph is Algorithm 1 as printed): chosen on every shipped layout.
     transfer.setdefault("graph", GraphConfig(embedding="identity", **SAFE_COLLECTION))
-    transfer.setdefault("learner", GRID_LEARNER)
-    transfer.setdefault("iql", IQLConfig(hidden_sizes=(64, 64)))
     transfer.setdefault("awac", AWACConfig(hidden_sizes=(64, 64)))
     transfer.setdefault("classifier", GRID_CLASSIFIER)
     transfer.setdefault("initial_learner_steps", 3000)
@@ -276,6 +273,7 @@ def _preset(**transfer: Any) -> TransferConfig:
 
 PRESETS: dict[str, GridworldConfig] = {
     "paper": GridworldConfig(transfer=_preset()),
+    "paper-iql": GridworldConfig(transfer=_preset(learner="iql", iql=GRID_IQL)),
     "quick": GridworldConfig(
         n_source=20_000,
         n_initial_target=2_000,
@@ -293,12 +291,12 @@ PRESETS: dict[str, GridworldConfig] = {
             learner_steps_per_iteration=20,
             eval_episodes=1,
             classifier=ClassifierConfig(hidden_sizes=(32, 32), steps=50, update_steps=20),
-            iql=IQLConfig(hidden_sizes=(32, 32)),
             awac=AWACConfig(hidden_sizes=(32, 32)),
         ),
     ),
 }
-"""``paper`` (§5.1 budgets), ``quick`` (a small version, about a minute per run) and ``smoke`` (CLI tests)."""
+"""``paper`` (§5.1 budgets), ``paper-iql`` (the same with IQL as every method's learner, :data:`GRID_IQL`),
+``quick`` (a small version, about a minute per run) and ``smoke`` (CLI tests)."""
 
 
 # -------------------------------------------------------------------------------------------------- report
