@@ -46,7 +46,7 @@ def test_config_describes_every_field() -> None:
         (("--methods", "ours,dqn"), "--methods: unknown method 'dqn' (valid: source, target, darc, ours,"),
         (("--seeds", "0,x"), "--seeds: expected non-negative integers, got 'x' in '0,x'"),
         (("--seeds", "1,1"), "--seeds: duplicate entries in '1,1'"),
-        (("--preset", "huge"), "--preset: unknown preset 'huge' (valid: paper, quick, smoke)"),
+        (("--preset", "huge"), "--preset: unknown preset 'huge' (valid: paper, paper-iql, quick, smoke)"),
         (("--layouts", "nope"), "--layouts: unknown layout pair 'nope' (valid: paper, detour, disjoint, maze, comb)"),
         (("--backend", "slurm"), "--backend: expected local, ray or inline, got 'slurm'"),
         (("--set", "transfer.awac.lamb=0.3"), "unknown key 'transfer.awac.lamb'"),

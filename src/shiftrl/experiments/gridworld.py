@@ -255,7 +255,8 @@ GRID_IQL = IQLConfig(hidden_sizes=(64, 64))
 A named choice, not the default: the presets keep the paper's AWAC. Measured side by side in docs/results.md,
 Session 11 — on ``comb`` ``ours-filtered-supported`` reaches the optimum in 5 of 5 seeds with IQL (3 with AWAC),
 but darc and ``ours``, whose learners see every source transition with r + Δr, do worse with it (darc on ``maze``
-0 of 5 against 3 of 5), and on the development layouts IQL improves no method; so it does not become the default.
+0 of 5 against 3 of 5, on ``paper`` −15.7 against 7.5), and on the development layouts IQL improves no method; so
+it does not become the default.
 """
 
 
