@@ -557,19 +557,25 @@ def test_comb_is_large_and_random_target_data_never_reaches_its_opening() -> Non
 
 
 @pytest.mark.parametrize("name", ["paper", "quick", "smoke"])
-def test_presets_learn_with_awac_and_paper_iql_changes_only_the_learner(name: str) -> None:
-    from dataclasses import replace
-
-    from shiftrl.experiments.gridworld import GRID_IQL, PRESETS
-    from shiftrl.learners import AWACConfig, AWACLearner, IQLConfig, IQLLearner, make_learner
+def test_presets_learn_with_awac(name: str) -> None:
+    from shiftrl.experiments.gridworld import PRESETS
+    from shiftrl.learners import AWACConfig, AWACLearner, make_learner
 
     env = GridWorld(layout="paper:target")
     transfer = PRESETS[name].transfer
     assert transfer.learner == "awac" and isinstance(transfer.learner_config, AWACConfig)  # the paper's learner
     learner = make_learner(transfer.learner, env.observation_space, env.action_space, transfer.learner_config)
     assert isinstance(learner, AWACLearner)
-    if name != "paper":
-        return
+
+
+def test_paper_iql_changes_only_the_learner() -> None:
+    from dataclasses import replace
+
+    from shiftrl.experiments.gridworld import GRID_IQL, PRESETS
+    from shiftrl.learners import IQLConfig, IQLLearner, make_learner
+
+    env = GridWorld(layout="paper:target")
+    transfer = PRESETS["paper"].transfer
     iql = PRESETS["paper-iql"]
     # The same sweep but for the learner, which is IQL at its own defaults on AWAC's widths.
     assert GRID_IQL == IQLConfig(hidden_sizes=transfer.awac.hidden_sizes)
