@@ -14,6 +14,9 @@ no source transition at all. This module holds the bounded alternatives, each on
 * :func:`standardized_delta_reward` — Δr centred and rescaled to the source rewards' spread, then clipped to the
   per-step reward range (a reward correction on the reward's scale, in the spirit of DARA's clipped Δr).
 * :func:`clipped_delta_reward` — Δr centred and clipped to ± the per-step reward range.
+* :func:`pair_support_mask` and :func:`support_gated_delta` — eq. 3's Δr only where the target data can identify
+  it: on source transitions whose pair (φ(s), a) the target data also hold, 0 elsewhere (method
+  ``ours-supported-dr``; why below).
 * :func:`relative_eta` — η for the graph that never keeps *fewer* than the top ξ_g of the source transitions
   by q_SAS: ``min(η, quantile_{1−ξ_g}(q_SAS on source))``.
 
@@ -21,6 +24,14 @@ Why centring: a Δr that is the same for every source transition carries no per-
 transitions are plausible in the target; it only shifts every source reward by a constant, and in an episodic task
 with terminations a constant negative shift rewards ending the episode. Both reward corrections therefore map a
 constant Δr to no change at all, and keep the *ordering* of Δr (which transition is less plausible) intact.
+
+Why a support gate: eq. 3 is ``log p_target(s'|s,a) − log p_source(s'|s,a)``; at a pair (s, a) the target data
+never took, nothing about p_target(·|s,a) has been observed, and eq. 14's classifiers extrapolate. On the large
+layout ``comb`` 62% of the source transitions sit at such pairs, with a mean Δr of −2.2 against −0.4 on the
+supported ones (seed 0, final classifiers; docs/results.md, Session 12) — though the dynamics there are the same
+in both domains. The gate reads an unobserved pair as "no evidence of a shift" (Δr = 0, the source's own reward):
+the source's knowledge is kept where nothing contradicts it, and the collection that later visits the pair turns
+the correction on.
 
 The functions know nothing of datasets or classifiers: :mod:`shiftrl.transfer` feeds them arrays.
 """
@@ -34,6 +45,7 @@ from typing import Literal
 import numpy as np
 
 __all__ = [
+    "DELTA_SUPPORTS",
     "FILTER_SCORES",
     "GRAPH_ETAS",
     "REWARD_CORRECTIONS",
@@ -41,9 +53,11 @@ __all__ = [
     "CorrectionConfig",
     "clipped_delta_reward",
     "correct_delta_reward",
+    "pair_support_mask",
     "relative_eta",
     "source_filter_mask",
     "standardized_delta_reward",
+    "support_gated_delta",
     "target_quantile_mask",
     "top_fraction_mask",
 ]
@@ -52,11 +66,14 @@ RewardCorrection = Literal["eq14", "standardized", "clipped", "none"]
 SourceFilter = Literal["none", "top-fraction", "target-quantile"]
 FilterScore = Literal["delta_r", "q_sas"]
 GraphEta = Literal["absolute", "relative"]
+DeltaSupport = Literal["everywhere", "target-pairs"]
 
 REWARD_CORRECTIONS: tuple[str, ...] = ("eq14", "standardized", "clipped", "none")
 SOURCE_FILTERS: tuple[str, ...] = ("none", "top-fraction", "target-quantile")
 FILTER_SCORES: tuple[str, ...] = ("delta_r", "q_sas")
 GRAPH_ETAS: tuple[str, ...] = ("absolute", "relative")
+DELTA_SUPPORTS: tuple[str, ...] = ("everywhere", "target-pairs")
+"""Where eq. 14's Δr is added to source rewards: ``everywhere`` (the paper) or ``target-pairs`` (gated)."""
 
 
 # ------------------------------------------------------------------------------------------------ checks
@@ -201,6 +218,50 @@ def correct_delta_reward(kind: str, delta: np.ndarray, rewards: np.ndarray) -> n
     if kind == "clipped":
         return clipped_delta_reward(delta, rewards)
     raise ValueError(f"reward: unknown reward correction {kind!r} (valid: {', '.join(REWARD_CORRECTIONS)})")
+
+
+# ------------------------------------------------------------------------------------------- support gate
+def _pairs(name: str, pairs: np.ndarray) -> np.ndarray:
+    arr = np.asarray(pairs)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name}: expected shape (N, 2) of (state key, action key) rows, got {arr.shape}")
+    if arr.dtype.kind not in "iu":
+        raise TypeError(f"{name}: expected integer keys, got dtype {arr.dtype}")
+    return arr.astype(np.int64, copy=False)
+
+
+def pair_support_mask(pairs: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Which rows of ``pairs`` occur among the rows of ``reference``: ``(N, 2), (M, 2) -> (N,)`` bool.
+
+    A row is a pair (φ(s) key, action key) — of a source transition in ``pairs``, of the target data in
+    ``reference``. Vectorised: one ``np.unique`` over both sets of rows. An empty ``reference`` supports nothing.
+    """
+    p, r = _pairs("pairs", pairs), _pairs("reference", reference)
+    if len(p) == 0 or len(r) == 0:
+        return np.zeros(len(p), dtype=bool)
+    _, inverse = np.unique(np.concatenate([p, r]), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)  # (N + M,): numpy ≥ 2 may keep a trailing axis
+    in_reference = np.zeros(int(inverse.max()) + 1, dtype=bool)
+    in_reference[inverse[len(p) :]] = True
+    out: np.ndarray = in_reference[inverse[: len(p)]]
+    return out
+
+
+def support_gated_delta(delta: np.ndarray, supported: np.ndarray) -> np.ndarray:
+    """Eq. 3's Δr where the target data identify it: ``Δr̃ = 1[(φ(s), a) ∈ D_target] · Δr``; float64 (N,).
+
+    ``supported`` is :func:`pair_support_mask` of the source transitions against the target data. Where the
+    target never took (s, a), p_target(·|s,a) is unobserved and eq. 14 extrapolates; there the source reward stays
+    as it is (see the module docstring). With every pair supported this is eq. 14 exactly.
+    """
+    d = _scores("delta", delta, allow_empty=True)
+    mask = np.asarray(supported)
+    if mask.dtype != np.bool_ or mask.shape != d.shape:
+        raise ValueError(
+            f"supported: expected a bool array of shape {d.shape} (as delta), got {mask.dtype} {mask.shape}"
+        )
+    out: np.ndarray = np.where(mask, d, 0.0)
+    return out
 
 
 # -------------------------------------------------------------------------------------------- graph η

@@ -17,11 +17,26 @@ import numpy as np
 
 from shiftrl.behaviour import GraphBehaviourPolicy
 from shiftrl.classifiers import ClassifierConfig, DomainClassifier
-from shiftrl.corrections import CorrectionConfig, correct_delta_reward, source_filter_mask
+from shiftrl.corrections import (
+    DELTA_SUPPORTS,
+    CorrectionConfig,
+    correct_delta_reward,
+    pair_support_mask,
+    source_filter_mask,
+    support_gated_delta,
+)
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
 from shiftrl.evaluation import evaluate, longest_run, per_thousand
-from shiftrl.graph import SAFE_COLLECTION, ActionEmbedding, Embedding, GraphConfig, TransitionGraph
+from shiftrl.graph import (
+    SAFE_COLLECTION,
+    ActionEmbedding,
+    Embedding,
+    GraphConfig,
+    TransitionGraph,
+    make_action_embedding,
+    make_embedding,
+)
 from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
 
 __all__ = [
@@ -36,6 +51,7 @@ __all__ = [
     "correct_source",
     "relabel_source",
     "run_transfer",
+    "target_support",
 ]
 
 
@@ -58,6 +74,16 @@ class MethodSpec:
     graph: tuple[tuple[str, Any], ...] = ()
     """``(field, value)`` overrides of ``TransferConfig.graph`` for this method (``alpha = 0`` drops eq. 7's
     intrinsic reward, ``min_evidence`` makes the graph defer)."""
+    delta_support: str = "everywhere"
+    """Where the paper's relabelling (``reward_mod`` without ``correction``) adds eq. 14's Δr: ``everywhere`` (as
+    printed) or ``target-pairs`` (only on source transitions whose pair (φ(s), a) the target data hold, with φ of
+    this method's graph config; :func:`shiftrl.corrections.support_gated_delta`)."""
+
+    def __post_init__(self) -> None:
+        if self.delta_support not in DELTA_SUPPORTS:
+            raise ValueError(
+                f"delta_support: unknown choice {self.delta_support!r} (valid: {', '.join(DELTA_SUPPORTS)})"
+            )
 
     @property
     def needs_classifier(self) -> bool:
@@ -155,6 +181,10 @@ METHODS: dict[str, MethodSpec] = {
             ("policy_support_when", "stochastic"),
         ),
     ),
+    # Eq. 14's Δr only where the target data hold (φ(s), a) (docs/method.md, "Δr only where the target identifies
+    # it"); darc-supported-dr is the same change to the baseline, so that the two can be compared fairly.
+    "ours-supported-dr": MethodSpec(True, True, reward_mod=True, collector="graph", delta_support="target-pairs"),
+    "darc-supported-dr": MethodSpec(True, True, reward_mod=True, collector="policy", delta_support="target-pairs"),
 }
 """The methods of §5 (Source, Target, DARC, Ours), three ablations of ours, and ``ours-filtered`` — ours with the
 bounded corrections of :mod:`shiftrl.corrections` — with its ablations (each removes or replaces one part;
@@ -162,7 +192,8 @@ bounded corrections of :mod:`shiftrl.corrections` — with its ablations (each r
 leaves thinly evidenced greedy choices to the learned policy (``GraphConfig.min_evidence``), and
 ``ours-filtered-defer-stochastic``, which does so only while the graph's dynamics look stochastic
 (``GraphConfig.min_evidence_when``), and ``ours-filtered-supported``, which then also leaves to the learned policy
-the greedy actions that policy does not support (``GraphConfig.policy_support``)."""
+the greedy actions that policy does not support (``GraphConfig.policy_support``), and ``ours-supported-dr`` /
+``darc-supported-dr``, which add eq. 14's Δr only where the target data hold the pair (``MethodSpec.delta_support``)."""
 
 
 @dataclass(frozen=True)
@@ -174,7 +205,7 @@ class TransferConfig:
     ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus, ours-filtered,
     ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
     ours-filtered-absolute-eta, darc-filtered, ours-filtered-defer, ours-filtered-defer-stochastic,
-    ours-filtered-supported."""
+    ours-filtered-supported, ours-supported-dr, darc-supported-dr."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000
@@ -254,10 +285,38 @@ class TransferResult:
 
 
 # ---------------------------------------------------------------------------------------------- pieces
-def relabel_source(source: TransitionDataset, classifier: DomainClassifier) -> TransitionDataset:
-    """Algorithm 2 line 6: source transitions with rewards r + Δr (eq. 3, estimated by eq. 14)."""
+def relabel_source(
+    source: TransitionDataset, classifier: DomainClassifier, supported: np.ndarray | None = None
+) -> TransitionDataset:
+    """Algorithm 2 line 6: source transitions with rewards r + Δr (eq. 3, estimated by eq. 14).
+
+    ``supported`` (bool, one per source transition; see :func:`target_support`) adds Δr only where it is True.
+    """
     delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
+    if supported is not None:
+        delta = support_gated_delta(delta, supported).astype(np.float32)
     return source.with_rewards(source.rewards + delta)
+
+
+def _pair_keys(data: TransitionDataset, embedding: Embedding, actions: ActionEmbedding | None) -> np.ndarray:
+    """(N, 2) int64: φ(s) key and action key of every transition (Discrete actions are their own key)."""
+    state = embedding.keys(data.observations)
+    action = data.actions.astype(np.int64) if actions is None else actions.keys(data.actions)
+    return np.stack([state, action.reshape(-1)], axis=1)
+
+
+def target_support(source: TransitionDataset, target: TransitionDataset, graph: GraphConfig) -> np.ndarray:
+    """(N_source,) bool: the source transitions whose pair (φ(s), a) occurs in the target data.
+
+    φ is the embedding ``graph`` names (identity keys, or K-bins fitted here on the observations and next
+    observations of both datasets, as the transition graph fits it); Box actions are binned the same way.
+    """
+    embedding = make_embedding(graph)
+    embedding.fit(np.concatenate([source.observations, source.next_observations, target.observations]))
+    actions = None
+    if not source.is_discrete:
+        actions = make_action_embedding(graph).fit(np.concatenate([source.actions, target.actions]))
+    return pair_support_mask(_pair_keys(source, embedding, actions), _pair_keys(target, embedding, actions))
 
 
 def _scores(kind: str, data: TransitionDataset, classifier: DomainClassifier) -> np.ndarray:
@@ -316,15 +375,17 @@ def compose_training_data(
     classifier: DomainClassifier | None,
     target_ratio: float | None = None,
     correction: CorrectionConfig | None = None,
+    graph: GraphConfig | None = None,
 ) -> TransitionDataset:
     """The offline learner's data for a method: (relabelled) source and/or target transitions.
 
     With both and a ``target_ratio``, target transitions are repeated cyclically so that they make up that share
     of the result (``round(ratio / (1 − ratio) · n_source)`` rows, counting the source transitions the method
     keeps; never fewer than the target data itself). ``correction`` (the method's bounded correction, see
-    :meth:`MethodSpec.correction_config`) replaces the eq. 14 relabelling by :func:`correct_source`.
+    :meth:`MethodSpec.correction_config`) replaces the eq. 14 relabelling by :func:`correct_source`. ``graph``
+    names φ for a method whose ``delta_support`` is ``target-pairs`` (default ``GraphConfig()``).
     """
-    return _training_data(spec, source, target, classifier, target_ratio, correction)[0]
+    return _training_data(spec, source, target, classifier, target_ratio, correction, graph)[0]
 
 
 def _training_data(
@@ -334,12 +395,17 @@ def _training_data(
     classifier: DomainClassifier | None,
     target_ratio: float | None,
     correction: CorrectionConfig | None,
+    graph: GraphConfig | None = None,
 ) -> tuple[TransitionDataset, dict[str, float]]:
     parts: list[TransitionDataset] = []
     info: dict[str, float] = {}
     if spec.use_source:
         if correction is not None and classifier is not None:
             source, info = correct_source(source, target, classifier, correction)
+        elif spec.reward_mod and classifier is not None and spec.delta_support == "target-pairs":
+            supported = target_support(source, target, graph if graph is not None else GraphConfig())
+            source = relabel_source(source, classifier, supported)
+            info = {"relabel_supported": float(supported.mean())}
         elif spec.reward_mod and classifier is not None:
             source = relabel_source(source, classifier)
         parts.append(source)
@@ -418,7 +484,7 @@ def run_transfer(
     target, graph, log = initial_target, None, _RunLog(config, seed)
 
     def training_data() -> TransitionDataset:  # lines 6–7's data, relabelled with the current classifiers
-        data, log.relabel = _training_data(spec, source, target, classifier, config.target_ratio, correction)
+        data, log.relabel = _training_data(spec, source, target, classifier, config.target_ratio, correction, graph_cfg)
         return data
 
     with clock("classifiers"):  # Algorithm 2 line 4, on the initial data
