@@ -12,9 +12,11 @@ from shiftrl.corrections import (
     CorrectionConfig,
     clipped_delta_reward,
     correct_delta_reward,
+    pair_support_mask,
     relative_eta,
     source_filter_mask,
     standardized_delta_reward,
+    support_gated_delta,
     target_quantile_mask,
     top_fraction_mask,
 )
@@ -172,3 +174,45 @@ def test_config_rejects_unknown_names() -> None:
         CorrectionConfig(graph_eta="quantile")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="target_quantile"):
         CorrectionConfig(target_quantile=1.5)
+
+
+# ------------------------------------------------------------------------------------------- support gate
+def test_pair_support_mask_hand_computed() -> None:
+    pairs = np.array([[3, 0], [3, 1], [7, 0], [3, 0], [-5, 2]])
+    reference = np.array([[3, 0], [7, 1], [-5, 2], [-5, 2]])
+    assert pair_support_mask(pairs, reference).tolist() == [True, False, False, True, True]
+
+
+def test_pair_support_mask_empty_and_bad_inputs() -> None:
+    assert pair_support_mask(np.zeros((2, 2), np.int64), np.zeros((0, 2), np.int64)).tolist() == [False, False]
+    assert pair_support_mask(np.zeros((0, 2), np.int64), np.ones((3, 2), np.int64)).shape == (0,)
+    with pytest.raises(ValueError, match=r"pairs: expected shape \(N, 2\).*got \(3,\)"):
+        pair_support_mask(np.zeros(3, np.int64), np.zeros((1, 2), np.int64))
+    with pytest.raises(TypeError, match="reference: expected integer keys, got dtype float64"):
+        pair_support_mask(np.zeros((1, 2), np.int64), np.zeros((1, 2)))
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    arrays(np.int64, st.tuples(st.integers(0, 30), st.just(2)), elements=st.integers(-3, 3)),
+    arrays(np.int64, st.tuples(st.integers(0, 30), st.just(2)), elements=st.integers(-3, 3)),
+)
+def test_pair_support_mask_matches_a_set_lookup(pairs: np.ndarray, reference: np.ndarray) -> None:
+    seen = {tuple(row) for row in reference.tolist()}
+    assert pair_support_mask(pairs, reference).tolist() == [tuple(row) in seen for row in pairs.tolist()]
+
+
+def test_support_gated_delta_hand_computed() -> None:
+    delta = np.array([-7.5, -0.25, 0.0, -2.0])
+    out = support_gated_delta(delta, np.array([True, False, True, False]))
+    assert out.tolist() == [-7.5, 0.0, 0.0, 0.0]
+    assert support_gated_delta(delta, np.ones(4, bool)).tolist() == delta.tolist()  # all supported: eq. 14
+
+
+def test_support_gated_delta_rejects_bad_masks_and_nan() -> None:
+    with pytest.raises(ValueError, match=r"supported: expected a bool array of shape \(2,\)"):
+        support_gated_delta(np.zeros(2), np.ones(3, bool))
+    with pytest.raises(ValueError, match=r"supported: expected a bool array"):
+        support_gated_delta(np.zeros(2), np.ones(2))
+    with pytest.raises(ValueError, match="delta: value nan at index 1 is not finite"):
+        support_gated_delta(np.array([0.0, np.nan]), np.ones(2, bool))

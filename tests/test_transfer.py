@@ -17,11 +17,13 @@ from shiftrl.transfer import (
     DEFER_EVIDENCE,
     METHODS,
     SUPPORT,
+    MethodSpec,
     TransferConfig,
     compose_training_data,
     correct_source,
     relabel_source,
     run_transfer,
+    target_support,
 )
 
 
@@ -61,11 +63,35 @@ def test_relabel_source_adds_delta_r() -> None:
         ("darc", 5, [1.0, 0.0, -1.0, 5.0, 5.0]),
         ("ours", 5, [1.0, 0.0, -1.0, 5.0, 5.0]),
         ("ours-no-reward-mod", 5, [1.0, 1.0, 1.0, 5.0, 5.0]),
+        # the target holds (s0, a0) and (s1, a1), not (s2, a2): the third source row keeps its reward
+        ("ours-supported-dr", 5, [1.0, 0.0, 1.0, 5.0, 5.0]),
+        ("darc-supported-dr", 5, [1.0, 0.0, 1.0, 5.0, 5.0]),
     ],
 )
 def test_training_data_per_method(method: str, n: int, rewards: list[float]) -> None:
     data = compose_training_data(METHODS[method], tiny(3, 1.0), tiny(2, 5.0), StubClassifier())  # type: ignore[arg-type]
     assert len(data) == n and data.rewards.tolist() == rewards
+
+
+def test_target_support_uses_the_graph_embedding_and_action_bins() -> None:
+    source, target = tiny(6, 1.0), tiny(2, 5.0)
+    assert target_support(source, target, GraphConfig(embedding="identity")).tolist() == [1, 1, 0, 0, 0, 0]
+    # Box actions are binned: the same state with a nearby action counts as supported.
+    box = TransitionDataset(
+        observations=np.zeros((3, 2), np.float32),
+        actions=np.array([[0.0], [0.02], [1.0]], np.float32),
+        rewards=np.zeros(3, np.float32),
+        next_observations=np.zeros((3, 2), np.float32),
+        terminations=np.zeros(3, bool),
+        truncations=np.zeros(3, bool),
+    )
+    cfg = GraphConfig(embedding="kbins", action_n_bins=5)
+    assert target_support(box, box.subset(np.array([0])), cfg).tolist() == [True, True, False]
+
+
+def test_delta_support_must_be_a_known_choice() -> None:
+    with pytest.raises(ValueError, match="delta_support: unknown choice 'somewhere'"):
+        MethodSpec(True, True, reward_mod=True, collector="graph", delta_support="somewhere")
 
 
 def test_target_ratio_repeats_target_data() -> None:

@@ -147,7 +147,8 @@ MethodsOpt = Annotated[
         "graph leaves greedy choices resting on fewer than 5 transitions to the learned policy, and "
         "ours-filtered-defer-stochastic, which does so only where the graph's dynamics look stochastic; "
         "ours-filtered-supported, which there also leaves to the learned policy the graph's actions that policy "
-        "gives less than uniform probability (docs/method.md)."
+        "gives less than uniform probability; ours-supported-dr and darc-supported-dr, which add eq. 14's Δr only "
+        "where the target data hold the pair (φ(s), a) (docs/method.md)."
     ),
 ]
 SeedsOpt = Annotated[str, typer.Option(help="Comma-separated seeds (non-negative integers).")]
