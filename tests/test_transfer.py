@@ -335,3 +335,25 @@ def test_run_transfer_reads_a_minari_source(tmp_path: object, monkeypatch: pytes
     cfg = replace(SMOKE.transfer, method="darc", iterations=1)
     rec = run_transfer("shiftrl/gridworld-source-v0", GridWorld("paper:target"), make_target_data(SMOKE, 0), cfg, 0)
     assert rec.record["target_interactions"] == 100
+
+
+def test_supported_dr_logs_its_support_and_changes_only_the_relabelling() -> None:
+    gated = run_gridworld(SMOKE.with_method("ours-supported-dr"), 1)
+    printed = run_gridworld(SMOKE.with_method("ours"), 1)
+    shares = [row["relabel_supported"] for row in gated["iterations"]]
+    assert all(0.0 < s < 1.0 for s in shares)  # the smoke source reaches cells the 500 target steps do not
+    assert shares == sorted(shares)  # the target data only grow, so the supported share cannot shrink
+    assert "relabel_supported" not in printed["iterations"][0]  # the printed methods' records are unchanged
+    # The learner saw other rewards (the collection may coincide on so small a run).
+    assert [r["learner_q_mean"] for r in gated["iterations"][1:]] != [
+        r["learner_q_mean"] for r in printed["iterations"][1:]
+    ]
+
+
+def test_supported_dr_equals_eq14_where_the_target_holds_every_source_pair() -> None:
+    source = tiny(4, 1.0)
+    target = source.with_rewards(np.full(4, 5.0, np.float32))  # the same (s, a) pairs: all supported
+    spec = METHODS["ours-supported-dr"]
+    gated = compose_training_data(spec, source, target, StubClassifier(), graph=GraphConfig(embedding="identity"))  # type: ignore[arg-type]
+    plain = compose_training_data(METHODS["ours"], source, target, StubClassifier())  # type: ignore[arg-type]
+    assert gated == plain
