@@ -63,7 +63,10 @@ class AWACConfig:
     """Temperature λ of the advantage weights exp(A/λ): smaller is greedier (→ argmax Q), larger closer to behaviour
     cloning. Only A/λ matters, so λ should sit below the typical gap between the best and the next action's Q; 0.1
     suits this project's reward scales (gridworld −0.1/step, highway rewards in [0, 1]); d3rlpy's 1.0 suits
-    MuJoCo-scale rewards. With λ = 1 on the gridworld the policy stays near-uniform and its argmax is fragile."""
+    MuJoCo-scale rewards. With λ = 1 on the gridworld the policy stays near-uniform and its argmax is fragile.
+    On the large gridworld layout ``comb`` Session 12 measured the reverse on fixed data (λ = 0.1 learns the route
+    and loses it with more updates, λ = 0.3 and 1 keep it); the presets keep 0.1 until every layout and method is
+    measured with another value (docs/results.md, Session 12)."""
     weight_normalisation: WeightNormalisation = "batch"
     """``"batch"``: w = B·softmax(A/λ) over the batch (mean 1); ``"none"``: w = exp(A/λ). See the class docstring."""
     max_weight: float | None = 100.0
