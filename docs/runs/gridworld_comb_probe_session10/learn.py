@@ -1,6 +1,6 @@
 """learn.py TARGET_NPZ SOURCE_NPZ VARIANT STEPS [EVERY]: train a learner offline on saved comb data (Session 10).
 
-VARIANT: ``awac`` (the preset's AWAC, 2×64) or ``iql_<expectile>`` (the package's IQL, 2×64); a ``_tonly`` suffix
+VARIANT: ``awac`` (the preset's AWAC, 2×64; ``awac_none`` and ``awac_lam<λ>_`` change its weights or λ) or ``iql_<expectile>`` (the package's IQL, 2×64); a ``_tonly`` suffix
 trains on the target data alone, otherwise on source + target with the target cycled to half of the data (the
 preset's target_ratio 0.5). Every EVERY (default 2000) updates the deterministic policy is rolled out from S and
 its return, last cell and furthest column are printed. Seeds are fixed (networks 0, batches 0).
@@ -26,7 +26,11 @@ else:
 if variant.startswith("iql"):
     name, cfg = "iql", IQLConfig(hidden_sizes=(64, 64), expectile=float(variant.split("_")[1]))
 else:
-    name, cfg = "awac", AWACConfig(hidden_sizes=(64, 64))
+    # Session 12's variants: ``awac_none`` (raw exp(A/λ) weights), ``awac_lam<λ>_`` (another temperature);
+    # plain ``awac`` is the preset's AWACConfig(hidden_sizes=(64, 64)) exactly, as before.
+    norm = "none" if "none" in variant else "batch"
+    lam = float(variant.split("lam")[1].split("_")[0]) if "lam" in variant else 0.1
+    name, cfg = "awac", AWACConfig(hidden_sizes=(64, 64), weight_normalisation=norm, lam=lam)
 learner = make_learner(name, env.observation_space, env.action_space, cfg, seed=0)
 rng = np.random.default_rng(0)
 t0 = time.time()
