@@ -19,6 +19,7 @@ from shiftrl.transfer import (
     SUPPORT,
     MethodSpec,
     TransferConfig,
+    _TargetSupport,
     compose_training_data,
     correct_source,
     relabel_source,
@@ -357,3 +358,14 @@ def test_supported_dr_equals_eq14_where_the_target_holds_every_source_pair() -> 
     gated = compose_training_data(spec, source, target, StubClassifier(), graph=GraphConfig(embedding="identity"))  # type: ignore[arg-type]
     plain = compose_training_data(METHODS["ours"], source, target, StubClassifier())  # type: ignore[arg-type]
     assert gated == plain
+
+
+def test_run_cached_support_equals_target_support_as_the_target_grows() -> None:
+    source, target = make_source_data(SMOKE, 0), make_target_data(SMOKE, 0)
+    graph = GraphConfig(embedding="identity")
+    cached = _TargetSupport(source, target.subset(np.arange(100)), graph)
+    for n in (100, 300, len(target)):
+        grown = target.subset(np.arange(n))
+        assert np.array_equal(cached(grown), target_support(source, grown, graph))
+    with pytest.raises(ValueError, match=r"target: expected at least the \d+ transitions seen before, got 10"):
+        cached(target.subset(np.arange(10)))

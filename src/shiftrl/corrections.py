@@ -234,16 +234,18 @@ def pair_support_mask(pairs: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Which rows of ``pairs`` occur among the rows of ``reference``: ``(N, 2), (M, 2) -> (N,)`` bool.
 
     A row is a pair (φ(s) key, action key) — of a source transition in ``pairs``, of the target data in
-    ``reference``. Vectorised: one ``np.unique`` over both sets of rows. An empty ``reference`` supports nothing.
+    ``reference``. Vectorised: each column is coded by a 1-D ``np.unique`` over both sets (far faster than a
+    row-wise ``np.unique(axis=0)``), the two codes combine into one int64 per row, and ``np.isin`` looks them up.
+    An empty ``reference`` supports nothing.
     """
     p, r = _pairs("pairs", pairs), _pairs("reference", reference)
     if len(p) == 0 or len(r) == 0:
         return np.zeros(len(p), dtype=bool)
-    _, inverse = np.unique(np.concatenate([p, r]), axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)  # (N + M,): numpy ≥ 2 may keep a trailing axis
-    in_reference = np.zeros(int(inverse.max()) + 1, dtype=bool)
-    in_reference[inverse[len(p) :]] = True
-    out: np.ndarray = in_reference[inverse[: len(p)]]
+    both = np.concatenate([p, r])  # (N + M, 2)
+    state = np.unique(both[:, 0], return_inverse=True)[1].reshape(-1).astype(np.int64)
+    action = np.unique(both[:, 1], return_inverse=True)[1].reshape(-1).astype(np.int64)
+    codes = state * (int(action.max()) + 1) + action  # < (N + M)², no overflow below 3·10⁹ rows
+    out: np.ndarray = np.isin(codes[: len(p)], codes[len(p) :])
     return out
 
 

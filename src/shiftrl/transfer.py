@@ -319,6 +319,34 @@ def target_support(source: TransitionDataset, target: TransitionDataset, graph: 
     return pair_support_mask(_pair_keys(source, embedding, actions), _pair_keys(target, embedding, actions))
 
 
+class _TargetSupport:
+    """:func:`target_support` for one run, whose source is fixed and whose target data only grow by appending.
+
+    φ (and the action bins) are fitted once, on the source and the initial target data, so the source's keys are
+    computed once — hashing 100k one-hot rows of 693 cells takes seconds, and a run relabels 11 times — and each
+    call keys only the target rows added since the previous one. With identity keys (the gridworld) this equals
+    :func:`target_support` exactly; with K-bins the bins are the initial data's.
+    """
+
+    def __init__(self, source: TransitionDataset, target: TransitionDataset, graph: GraphConfig) -> None:
+        self.embedding = make_embedding(graph)
+        self.embedding.fit(np.concatenate([source.observations, source.next_observations, target.observations]))
+        self.actions = None
+        if not source.is_discrete:
+            self.actions = make_action_embedding(graph).fit(np.concatenate([source.actions, target.actions]))
+        self.source_keys = _pair_keys(source, self.embedding, self.actions)
+        self.target_keys = np.zeros((0, 2), dtype=np.int64)
+
+    def __call__(self, target: TransitionDataset) -> np.ndarray:
+        n = len(self.target_keys)
+        if len(target) < n:
+            raise ValueError(f"target: expected at least the {n} transitions seen before, got {len(target)}")
+        if len(target) > n:  # only the appended rows are new
+            added = target.subset(np.arange(n, len(target)))
+            self.target_keys = np.concatenate([self.target_keys, _pair_keys(added, self.embedding, self.actions)])
+        return pair_support_mask(self.source_keys, self.target_keys)
+
+
 def _scores(kind: str, data: TransitionDataset, classifier: DomainClassifier) -> np.ndarray:
     args = (data.observations, data.actions, data.next_observations)
     return classifier.delta_reward(*args) if kind == "delta_r" else classifier.prob_target(*args)
@@ -396,6 +424,7 @@ def _training_data(
     target_ratio: float | None,
     correction: CorrectionConfig | None,
     graph: GraphConfig | None = None,
+    support: Callable[[TransitionDataset], np.ndarray] | None = None,
 ) -> tuple[TransitionDataset, dict[str, float]]:
     parts: list[TransitionDataset] = []
     info: dict[str, float] = {}
@@ -403,7 +432,10 @@ def _training_data(
         if correction is not None and classifier is not None:
             source, info = correct_source(source, target, classifier, correction)
         elif spec.reward_mod and classifier is not None and spec.delta_support == "target-pairs":
-            supported = target_support(source, target, graph if graph is not None else GraphConfig())
+            if support is not None:  # run_transfer's cached φ keys
+                supported = support(target)
+            else:
+                supported = target_support(source, target, graph if graph is not None else GraphConfig())
             source = relabel_source(source, classifier, supported)
             info = {"relabel_supported": float(supported.mean())}
         elif spec.reward_mod and classifier is not None:
@@ -482,9 +514,13 @@ def run_transfer(
     graph_cfg = spec.graph_config(config.graph)
     correction = spec.correction_config(config.correction)
     target, graph, log = initial_target, None, _RunLog(config, seed)
+    gated = spec.reward_mod and classifier is not None and correction is None and spec.delta_support == "target-pairs"
+    support = _TargetSupport(source, target, graph_cfg) if gated else None
 
     def training_data() -> TransitionDataset:  # lines 6–7's data, relabelled with the current classifiers
-        data, log.relabel = _training_data(spec, source, target, classifier, config.target_ratio, correction, graph_cfg)
+        data, log.relabel = _training_data(
+            spec, source, target, classifier, config.target_ratio, correction, graph_cfg, support
+        )
         return data
 
     with clock("classifiers"):  # Algorithm 2 line 4, on the initial data
