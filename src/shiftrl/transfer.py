@@ -86,6 +86,11 @@ class MethodSpec:
             )
 
     @property
+    def gates_delta_reward(self) -> bool:
+        """The paper's relabelling with eq. 14's Δr only on target-supported pairs (``delta_support``)."""
+        return self.reward_mod and self.correction is None and self.delta_support == "target-pairs"
+
+    @property
     def needs_classifier(self) -> bool:
         return self.reward_mod or self.correction is not None or (self.collector == "graph" and self.graph_filter)
 
@@ -308,15 +313,10 @@ def _pair_keys(data: TransitionDataset, embedding: Embedding, actions: ActionEmb
 def target_support(source: TransitionDataset, target: TransitionDataset, graph: GraphConfig) -> np.ndarray:
     """(N_source,) bool: the source transitions whose pair (φ(s), a) occurs in the target data.
 
-    φ is the embedding ``graph`` names (identity keys, or K-bins fitted here on the observations and next
-    observations of both datasets, as the transition graph fits it); Box actions are binned the same way.
+    φ is the embedding ``graph`` names (identity keys, or K-bins fitted here on the source's observations and
+    next observations and the target's observations); Box actions are binned the same way.
     """
-    embedding = make_embedding(graph)
-    embedding.fit(np.concatenate([source.observations, source.next_observations, target.observations]))
-    actions = None
-    if not source.is_discrete:
-        actions = make_action_embedding(graph).fit(np.concatenate([source.actions, target.actions]))
-    return pair_support_mask(_pair_keys(source, embedding, actions), _pair_keys(target, embedding, actions))
+    return _TargetSupport(source, target, graph)(target)
 
 
 class _TargetSupport:
@@ -413,7 +413,8 @@ def compose_training_data(
     :meth:`MethodSpec.correction_config`) replaces the eq. 14 relabelling by :func:`correct_source`. ``graph``
     names φ for a method whose ``delta_support`` is ``target-pairs`` (default ``GraphConfig()``).
     """
-    return _training_data(spec, source, target, classifier, target_ratio, correction, graph)[0]
+    support = _TargetSupport(source, target, graph or GraphConfig()) if spec.gates_delta_reward else None
+    return _training_data(spec, source, target, classifier, target_ratio, correction, support)[0]
 
 
 def _training_data(
@@ -423,19 +424,18 @@ def _training_data(
     classifier: DomainClassifier | None,
     target_ratio: float | None,
     correction: CorrectionConfig | None,
-    graph: GraphConfig | None = None,
-    support: Callable[[TransitionDataset], np.ndarray] | None = None,
+    support: _TargetSupport | None = None,
 ) -> tuple[TransitionDataset, dict[str, float]]:
+    """Lines 6–7's data and the relabelling's diagnostics; ``support`` is required when the spec gates Δr."""
     parts: list[TransitionDataset] = []
     info: dict[str, float] = {}
     if spec.use_source:
         if correction is not None and classifier is not None:
             source, info = correct_source(source, target, classifier, correction)
-        elif spec.reward_mod and classifier is not None and spec.delta_support == "target-pairs":
-            if support is not None:  # run_transfer's cached φ keys
-                supported = support(target)
-            else:
-                supported = target_support(source, target, graph if graph is not None else GraphConfig())
+        elif spec.gates_delta_reward and classifier is not None:
+            if support is None:
+                raise ValueError("support: a method with delta_support='target-pairs' needs the run's support index")
+            supported = support(target)
             source = relabel_source(source, classifier, supported)
             info = {"relabel_supported": float(supported.mean())}
         elif spec.reward_mod and classifier is not None:
@@ -514,13 +514,11 @@ def run_transfer(
     graph_cfg = spec.graph_config(config.graph)
     correction = spec.correction_config(config.correction)
     target, graph, log = initial_target, None, _RunLog(config, seed)
-    gated = spec.reward_mod and classifier is not None and correction is None and spec.delta_support == "target-pairs"
-    support = _TargetSupport(source, target, graph_cfg) if gated else None
+    # φ keys of the source, computed once per run for a method that gates Δr.
+    support = _TargetSupport(source, target, graph_cfg) if spec.gates_delta_reward else None
 
     def training_data() -> TransitionDataset:  # lines 6–7's data, relabelled with the current classifiers
-        data, log.relabel = _training_data(
-            spec, source, target, classifier, config.target_ratio, correction, graph_cfg, support
-        )
+        data, log.relabel = _training_data(spec, source, target, classifier, config.target_ratio, correction, support)
         return data
 
     with clock("classifiers"):  # Algorithm 2 line 4, on the initial data
