@@ -110,8 +110,10 @@ GRID_WALLS = {(2, 0), (2, 1), (2, 2)}  # the goal (4, 0) is behind a wall: optim
     ("name", "config"),
     [
         ("awac", AWACConfig(**SMALL)),  # type: ignore[arg-type]
+        ("awac", AWACConfig(**SMALL, tabular_inputs=True)),  # type: ignore[arg-type]
         ("iql", IQLConfig(**SMALL, value_lr=1e-3)),  # type: ignore[arg-type]
     ],
+    ids=["awac", "awac-tabular", "iql"],
 )
 def test_discrete_offline_learner_finds_the_optimal_action_in_every_state(name: str, config: Any) -> None:
     grid = make_grid(5, 5, GRID_WALLS, goal=(4, 0), gamma=config.gamma)

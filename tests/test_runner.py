@@ -249,7 +249,8 @@ def test_corrupt_and_foreign_run_files_are_reported_and_recomputed(
         f"{other_format}: foreign (not a shiftrl-run/1 run file); recomputing",
         f"{wrong_seed}: foreign (written for seed 99, expected {specs[3].seed}); recomputing",
     ]
-    assert new == [s.run_id for s in specs[:4]]
+    # Recomputed seed by seed (the runs of one seed share a worker's cached data), methods in order within a seed.
+    assert new == [s.run_id for s in sorted(specs[:4], key=lambda s: s.seed)]
     assert (tmp_path / "results.json").read_bytes() == reference
     for spec in specs:
         assert load_run_file(runs / f"{spec.run_id}.json", spec)[1] is None

@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from scipy.special import expit
 from torch import nn
 
+from shiftrl._optim import LeanAdam
 from shiftrl.data import TransitionDataset
 from shiftrl.data.dataset import check_discrete_actions
 
@@ -280,6 +281,7 @@ class DomainClassifier:
             lr=config.lr,
             weight_decay=config.weight_decay,
         )
+        self._adam = LeanAdam(self._optimizer)
         # A distinct stream from the init seed, so the noise is not correlated with the initial weights.
         self._generator = torch.Generator().manual_seed(seed + 0x9E3779B9)
         self._obs_mean = np.zeros(observation_dim, dtype=np.float32)
@@ -577,9 +579,9 @@ class DomainClassifier:
                     sas_logits = sa_logits + self.residual_net(x_sas)
                     loss_sa = F.cross_entropy(sa_logits, labels)
                     loss_sas = F.cross_entropy(sas_logits, labels)
-                    self._optimizer.zero_grad(set_to_none=True)
+                    self._adam.zero_grad()
                     torch.autograd.backward(loss_sa + loss_sas)
-                    self._optimizer.step()
+                    self._adam.step()
                     if begin + j >= steps - window:
                         loss_sum += torch.stack([loss_sa.detach(), loss_sas.detach()])
                 if bar is not None:
@@ -667,6 +669,7 @@ class DomainClassifier:
         self.sa_net.load_state_dict(state["sa_net"])
         self.residual_net.load_state_dict(state["residual_net"])
         self._optimizer.load_state_dict(state["optimizer"])
+        self._adam.invalidate()
         for group in self._optimizer.param_groups:  # this classifier's config wins over the saved one
             group["lr"] = self.config.lr
             group["weight_decay"] = self.config.weight_decay

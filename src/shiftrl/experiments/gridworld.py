@@ -169,6 +169,31 @@ def make_source_data(config: GridworldConfig, seed: int) -> TransitionDataset:
     return TransitionDataset.concat_all(parts)
 
 
+# The source data of the last (config, seed) this process built. Every method of a sweep uses the same source data
+# per seed (they depend on the layouts, budgets and seed only), and the runner hands a worker the runs of one seed
+# one after another, so a worker builds each seed's 100k transitions once instead of once per method. A dataset is
+# immutable (read-only arrays), so sharing it between runs cannot leak one run's changes into another.
+_SOURCE_CACHE: dict[tuple[Any, ...], TransitionDataset] = {}
+
+
+def _source_data(config: GridworldConfig, seed: int) -> TransitionDataset:
+    """:func:`make_source_data`, remembered for the last (data fields, seed) of this process."""
+    key = (
+        config.layouts,
+        config.source_layout,
+        config.target_layout,
+        config.max_steps,
+        config.n_source,
+        config.source_random_fraction,
+        config.source_epsilon,
+        int(seed),
+    )
+    if key not in _SOURCE_CACHE:
+        _SOURCE_CACHE.clear()  # one entry: a comb dataset alone is half a gigabyte
+        _SOURCE_CACHE[key] = make_source_data(config, seed)
+    return _SOURCE_CACHE[key]
+
+
 def make_target_data(config: GridworldConfig, seed: int) -> TransitionDataset:
     """The initial target dataset of a seed: a uniformly random policy in the target layout."""
     _, target = layouts_of(config)
@@ -207,7 +232,7 @@ def run_gridworld(
     With ``artifacts`` (the runner's dict), the final policy goes in ``artifacts["policy.pt"]``.
     """
     source_layout, target_layout = layouts_of(config)
-    source = make_source_data(config, seed)
+    source = _source_data(config, seed)
     target = make_target_data(config, seed)
     env = GridWorld(target_layout, max_steps=config.max_steps)
     total = config.transfer.iterations + 1

@@ -526,6 +526,10 @@ def run_sweep(
                 pending.append(spec)
             else:
                 payloads[rid] = payload
+        # Dispatch the runs of one seed one after another (stable: methods keep their order within a seed): the
+        # runs of a seed share their data, and a worker keeps the last seed's data (e.g. the gridworld's source
+        # set), so it builds them once per seed instead of once per run. Records come back in spec order anyway.
+        pending.sort(key=lambda spec: spec.seed)
 
         use_rich = (stream.isatty() and not quiet) if progress is None else (progress and not quiet)
         failures: list[tuple[str, str]] = []

@@ -34,7 +34,7 @@ from shiftrl.learners.losses import (
     td_target,
     weighted_nll,
 )
-from shiftrl.learners.networks import CategoricalPolicy, TanhGaussianPolicy, softmax_policy
+from shiftrl.learners.networks import CategoricalPolicy, TanhGaussianPolicy, softmax_policy, tabular_index
 
 __all__ = ["AWACConfig", "AWACLearner"]
 
@@ -87,6 +87,12 @@ class AWACConfig:
     over-estimated actions and the critic grows without bound — highway's filtered source + target data drove the
     mean Q to 260–1,156 against a bound of 100 (docs/results_highway.md); the clamp cannot fix a wrong ranking of
     actions, only stop the runaway."""
+    tabular_inputs: bool = False
+    """Discrete actions and one-hot observations (a tabular state, e.g. a gridworld cell): evaluate actor and
+    critics once per distinct state of a batch, the first layer as a row lookup. The same networks, losses and
+    gradients, summed in another order, so results agree with the dense path up to float rounding, not bit for
+    bit; 1.6× faster updates on the gridworld (bench/learners.py). Data that are not all one-hot use the dense
+    path. Off by default so that records made before it rerun byte-identically; the gridworld presets turn it on."""
     log_std_min: float = -5.0
     """Lower bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
     log_std_max: float = 2.0
@@ -150,6 +156,9 @@ class AWACLearner(LearnerBase):
             {"params": list(self.critic.parameters()), "lr": self.config.critic_lr},
         ]
 
+    def _uses_tabular_inputs(self) -> bool:
+        return self.spec.discrete and self.config.tabular_inputs
+
     def _polyak_pairs(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
         return list(self.critic.parameters()), list(self.critic_target.parameters())
 
@@ -167,16 +176,19 @@ class AWACLearner(LearnerBase):
         cfg = self.config
         actions = self._discrete_index(batch.actions)
         n, b = cfg.n_critics, actions.shape[0]
-        q_all = self.critic(batch.observations)  # (E, B, A)
+        here = there = None  # TabularIndex of s and s' when the batch carries one-hot state ids
+        if cfg.tabular_inputs and batch.observation_index is not None and batch.next_observation_index is not None:
+            here, there = tabular_index(batch.observation_index), tabular_index(batch.next_observation_index)
+        q_all = self.critic(batch.observations, tabular=here)  # (E, B, A)
         with torch.no_grad():
-            next_probs, _ = softmax_policy(self.actor(batch.next_observations))
-            q_next = self.critic_target(batch.next_observations).amin(dim=0)  # (B, A)
+            next_probs, _ = softmax_policy(self.actor(batch.next_observations, tabular=there))
+            q_next = self.critic_target(batch.next_observations, tabular=there).amin(dim=0)  # (B, A)
             next_v = self._bootstrap(expected_value(next_probs, q_next), batch.rewards)
             target = td_target(batch.rewards, batch.terminations, next_v, cfg.gamma)
         q_taken = q_all.gather(2, actions.view(1, b, 1).expand(n, b, 1)).squeeze(2)  # (E, B)
         critic_losses = ensemble_mse(q_taken, target)  # (E,)
 
-        probs, log_probs = softmax_policy(self.actor(batch.observations))
+        probs, log_probs = softmax_policy(self.actor(batch.observations, tabular=here))
         with torch.no_grad():
             q_min = q_all.detach().amin(dim=0)  # (B, A)
             adv = q_min.gather(1, actions.unsqueeze(1)).squeeze(1) - expected_value(probs.detach(), q_min)

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from shiftrl._optim import LeanAdam
 from shiftrl.data import TransitionDataset
 
 __all__ = [
@@ -49,6 +50,8 @@ class Batch(NamedTuple):
     float32 ``(B, act_dim)`` in the environment's units (continuous); ``rewards`` float32 ``(B,)``;
     ``terminations`` float32 ``(B,)`` in {0, 1} (a termination stops bootstrapping); ``truncations`` float32
     ``(B,)`` or ``None`` (carried for completeness: a truncation does *not* stop bootstrapping, so no loss uses it).
+    ``observation_index``/``next_observation_index``: int64 ``(B,)`` position of the 1 of each one-hot observation,
+    or ``None`` (only a :class:`TensorData` built with ``one_hot_index=True`` from one-hot data carries them).
     """
 
     observations: torch.Tensor
@@ -57,6 +60,8 @@ class Batch(NamedTuple):
     next_observations: torch.Tensor
     terminations: torch.Tensor
     truncations: torch.Tensor | None = None
+    observation_index: torch.Tensor | None = None
+    next_observation_index: torch.Tensor | None = None
 
 
 class TensorData:
@@ -68,9 +73,22 @@ class TensorData:
 
     Columns may be longer than the valid prefix (``size``): the online SAC buffer preallocates its columns and
     grows ``size`` as transitions arrive; only rows ``< size`` are ever sampled.
+
+    ``observation_index``/``next_observation_index`` (optional, int64 ``(N,)``): the position of the 1 of every
+    one-hot observation, for learners that evaluate tabular states by lookup (``AWACConfig.tabular_inputs``).
     """
 
-    __slots__ = ("actions", "next_observations", "observations", "rewards", "size", "terminations", "truncations")
+    __slots__ = (
+        "actions",
+        "next_observation_index",
+        "next_observations",
+        "observation_index",
+        "observations",
+        "rewards",
+        "size",
+        "terminations",
+        "truncations",
+    )
 
     def __init__(
         self,
@@ -81,6 +99,8 @@ class TensorData:
         terminations: torch.Tensor,
         truncations: torch.Tensor,
         size: int | None = None,
+        observation_index: torch.Tensor | None = None,
+        next_observation_index: torch.Tensor | None = None,
     ) -> None:
         capacity = len(observations)
         for name, col in (
@@ -89,9 +109,15 @@ class TensorData:
             ("next_observations", next_observations),
             ("terminations", terminations),
             ("truncations", truncations),
+            ("observation_index", observation_index),
+            ("next_observation_index", next_observation_index),
         ):
-            if len(col) != capacity:
+            if col is not None and len(col) != capacity:
                 raise ValueError(f"TensorData: {name} has {len(col)} rows, expected {capacity} (as observations)")
+        if (observation_index is None) != (next_observation_index is None):
+            raise ValueError("TensorData: observation_index and next_observation_index come together (or neither)")
+        self.observation_index = observation_index
+        self.next_observation_index = next_observation_index
         self.observations = observations
         self.actions = actions
         self.rewards = rewards
@@ -103,10 +129,21 @@ class TensorData:
             raise ValueError(f"TensorData: size must be in [0, {capacity}], got {self.size}")
 
     @classmethod
-    def from_dataset(cls, dataset: TransitionDataset) -> TensorData:
-        """Copy ``dataset`` into contiguous tensors (flags become float32 0/1 so losses can multiply by them)."""
+    def from_dataset(cls, dataset: TransitionDataset, one_hot_index: bool = False) -> TensorData:
+        """Copy ``dataset`` into contiguous tensors (flags become float32 0/1 so losses can multiply by them).
+
+        ``one_hot_index``: also store the position of the 1 of every observation and next observation when *all*
+        of them are one-hot (no index columns otherwise; the check is one vectorised pass).
+        """
         if len(dataset) == 0:
             raise ValueError("TensorData: the dataset is empty (0 transitions); a learner needs data to fit")
+        obs_index = next_index = None
+        if one_hot_index:
+            from shiftrl.learners.networks import one_hot_index as positions
+
+            obs_pos, next_pos = positions(dataset.observations), positions(dataset.next_observations)
+            if obs_pos is not None and next_pos is not None:
+                obs_index, next_index = torch.from_numpy(obs_pos), torch.from_numpy(next_pos)
         return cls(
             observations=torch.from_numpy(np.ascontiguousarray(dataset.observations, dtype=np.float32).copy()),
             actions=torch.from_numpy(np.array(dataset.actions, copy=True)),
@@ -116,6 +153,8 @@ class TensorData:
             ),
             terminations=torch.from_numpy(dataset.terminations.astype(np.float32)),
             truncations=torch.from_numpy(dataset.truncations.astype(np.float32)),
+            observation_index=obs_index,
+            next_observation_index=next_index,
         )
 
     def __len__(self) -> int:
@@ -138,6 +177,12 @@ class TensorData:
             next_observations=self.next_observations.index_select(0, indices),
             terminations=self.terminations.index_select(0, indices),
             truncations=self.truncations.index_select(0, indices),
+            observation_index=None
+            if self.observation_index is None
+            else self.observation_index.index_select(0, indices),
+            next_observation_index=(
+                None if self.next_observation_index is None else self.next_observation_index.index_select(0, indices)
+            ),
         )
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
@@ -317,6 +362,7 @@ class LearnerBase(ABC):
         with seeded_init(self.seed):
             self._build()
         self._optimizer = self._make_optimizer()
+        self._adam = LeanAdam(self._optimizer)
         self._online_params, self._target_params = self._polyak_pairs()
 
     # ----------------------------------------------------------------- to implement
@@ -376,7 +422,7 @@ class LearnerBase(ABC):
         """Number of updates done so far (the step number in NaN errors)."""
         return self._step
 
-    def _make_optimizer(self) -> torch.optim.Optimizer:
+    def _make_optimizer(self) -> torch.optim.Adam:
         # One Adam over every network (one param group each): a single step call per update. fused=True runs
         # the whole step as one kernel per group; measured ~10% more updates/s than foreach=True here.
         return torch.optim.Adam(self._param_groups(), fused=True)
@@ -394,9 +440,9 @@ class LearnerBase(ABC):
                     f"weights are left as they were before this step (check the data for extreme rewards or "
                     f"observations, or lower the learning rates)"
                 )
-        self._optimizer.zero_grad(set_to_none=True)
+        self._adam.zero_grad()
         total.backward()  # type: ignore[no-untyped-call]
-        self._optimizer.step()
+        self._adam.step()
         if self._online_params:
             with torch.no_grad():
                 torch._foreach_lerp_(self._target_params, self._online_params, self._tau())
@@ -405,6 +451,10 @@ class LearnerBase(ABC):
 
     def _tau(self) -> float:
         return float(self.config.tau)
+
+    def _uses_tabular_inputs(self) -> bool:
+        """Whether ``fit`` should give batches one-hot state ids (learners with a tabular path override this)."""
+        return False
 
     def check_dataset(self, dataset: TransitionDataset | TensorData) -> None:
         """Raise a precise ``ValueError`` when ``dataset`` does not match this learner's spaces."""
@@ -451,7 +501,11 @@ class LearnerBase(ABC):
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"fit: rng must be a numpy.random.Generator, got {type(rng).__name__}")
         self.check_dataset(dataset)
-        data = dataset if isinstance(dataset, TensorData) else TensorData.from_dataset(dataset)
+        data = (
+            dataset
+            if isinstance(dataset, TensorData)
+            else TensorData.from_dataset(dataset, one_hot_index=self._uses_tabular_inputs())
+        )
         batch_size = int(self.config.batch_size)
         window: deque[dict[str, float]] = deque(maxlen=METRICS_WINDOW)
         bar = None
@@ -485,11 +539,11 @@ class LearnerBase(ABC):
         arr = np.ascontiguousarray(obs, dtype=np.float32)
         if not arr.flags.writeable:  # datasets hand out read-only arrays; torch wants to own writable memory
             arr = arr.copy()
-        out = torch.from_numpy(arr)
-        if not bool(torch.isfinite(out).all()):
-            row = int(torch.nonzero(~torch.isfinite(out.reshape(len(out), -1)).all(1))[0, 0])
+        # numpy's check: on the one-row batches of a rollout torch.isfinite costs more than the policy's forward.
+        if not np.isfinite(arr).all():
+            row = int(np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(1))[0])
             raise ValueError(f"{type(self).__name__}.act: observation {row} contains NaN/inf")
-        return out
+        return torch.from_numpy(arr)
 
     def act(
         self, observations: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None
@@ -583,5 +637,6 @@ class LearnerBase(ABC):
         for key, module in self._networks.items():
             module.load_state_dict(modules[key])
         self._optimizer.load_state_dict(state["optimizer"])
+        self._adam.invalidate()
         self._step = int(state["step"])
         self._generator.set_state(state["generator"])

@@ -6,6 +6,13 @@ kinematics matrix ``(5, 5)`` and a one-hot grid vector go through the same code.
 The critic ensemble (twin Q) keeps its members' weights stacked, ``(E, in, out)``, and evaluates all members with
 one ``torch.baddbmm`` per layer: one kernel and one autograd node per layer instead of ``E``, which is what makes
 an update cheap at these sizes (≈1.4× faster than two ``nn.Sequential`` on 2 CPU threads, batch 256, 2×256).
+
+Tabular inputs: when every observation is one-hot (a tabular state such as a gridworld cell), a network can be
+given a :class:`TabularIndex` instead of relying on the dense input. It then evaluates each *distinct* state of the
+batch once — the first layer as a row lookup (a one-hot row times W is W's row) and the rest on the ``U`` distinct
+rows — and spreads the outputs back to the batch. The function and its gradients are the same; only the order of
+float additions differs (gradients of a repeated state are summed before the matrix products instead of inside
+them), so results agree with the dense path up to rounding, not bit for bit.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -24,10 +32,49 @@ __all__ = [
     "CategoricalPolicy",
     "EnsembleLinear",
     "EnsembleMLP",
+    "TabularIndex",
     "TanhGaussianPolicy",
     "gaussian_noise",
+    "one_hot_index",
     "softmax_policy",
+    "tabular_index",
 ]
+
+
+class TabularIndex(NamedTuple):
+    """The distinct one-hot states of a batch: ``rows`` int64 ``(U,)`` (sorted state ids) and ``inverse`` int64
+    ``(B,)`` with ``rows[inverse] == state id of each batch row``."""
+
+    rows: torch.Tensor
+    inverse: torch.Tensor
+
+
+def tabular_index(state_ids: torch.Tensor) -> TabularIndex:
+    """:class:`TabularIndex` of a batch's state ids (int64 ``(B,)``, the position of each row's 1)."""
+    rows, inverse = torch.unique(state_ids, sorted=True, return_inverse=True)
+    return TabularIndex(rows, inverse)
+
+
+def one_hot_index(observations: np.ndarray) -> np.ndarray | None:
+    """Position of the 1 in each flattened row, int64 ``(N,)``, if *every* row is one-hot; else ``None``.
+
+    One-hot means exactly one entry equal to 1 and all others 0 (so ``row @ W == W[position]`` exactly).
+    """
+    arr = np.asarray(observations)
+    if arr.ndim < 2 or arr.size == 0 or arr.dtype.kind not in "fiub":
+        return None
+    flat = arr.reshape(len(arr), -1)
+    position = flat.argmax(axis=1)
+    hot = flat[np.arange(len(flat)), position]
+    if not (np.all(hot == 1) and np.all(np.count_nonzero(flat, axis=1) == 1)):
+        return None
+    out: np.ndarray = position.astype(np.int64)
+    return out
+
+
+def _tabular_first_layer(weight: torch.Tensor, bias: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+    """``one_hot(rows) @ W + b`` as a lookup: ``weight`` ``(in, out)``, ``bias`` ``(out,)`` → ``(U, out)``."""
+    return weight.index_select(0, rows) + bias
 
 
 def _mlp_layers(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn.Sequential:
@@ -83,14 +130,27 @@ class EnsembleMLP(nn.Module):
         dims = [in_dim, *hidden_sizes, out_dim]
         self.layers = nn.ModuleList(EnsembleLinear(n_members, a, b) for a, b in itertools.pairwise(dims))
 
-    def forward(self, x: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
-        flat = x.flatten(1)
-        h = flat.unsqueeze(0).expand(self.n_members, *flat.shape)  # (E, B, in), no copy
+    def forward(
+        self, x: torch.Tensor, detach_params: bool = False, tabular: TabularIndex | None = None
+    ) -> torch.Tensor:
+        """``(B, *in_shape) -> (E, B, out_dim)``; with ``tabular`` the rows of ``x`` must be those one-hot states."""
         last = len(self.layers) - 1
-        for i, layer in enumerate(self.layers):
-            h = layer(h, detach_params)
-            if i < last:
-                h = torch.relu_(h)  # in place is safe: baddbmm's backward needs its inputs, not its output
+        if tabular is not None:
+            first = self.layers[0]
+            assert isinstance(first, EnsembleLinear)
+            w, b = (first.weight.detach(), first.bias.detach()) if detach_params else (first.weight, first.bias)
+            h = w.index_select(1, tabular.rows) + b  # (E, U, out): one lookup per distinct state
+            start = 1
+        else:
+            flat = x.flatten(1)
+            h = flat.unsqueeze(0).expand(self.n_members, *flat.shape)  # (E, B, in), no copy
+            start = 0
+        for i in range(start, last + 1):
+            if i > 0:
+                h = torch.relu_(h)  # in place is safe: baddbmm/add backward needs inputs, not outputs
+            h = self.layers[i](h, detach_params)
+        if tabular is not None:
+            h = h.index_select(1, tabular.inverse)  # (E, U, out) -> (E, B, out)
         return h
 
 
@@ -101,9 +161,17 @@ class CategoricalPolicy(nn.Module):
         super().__init__()
         self.net = _mlp_layers(obs_dim, hidden_sizes, n_actions)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        logits: torch.Tensor = self.net(obs.flatten(1))
-        return logits
+    def forward(self, obs: torch.Tensor, tabular: TabularIndex | None = None) -> torch.Tensor:
+        """Logits ``(B, n_actions)``; with ``tabular`` the rows of ``obs`` must be those one-hot states."""
+        if tabular is None:
+            logits: torch.Tensor = self.net(obs.flatten(1))
+            return logits
+        first = self.net[0]
+        assert isinstance(first, nn.Linear)
+        h = _tabular_first_layer(first.weight.t(), first.bias, tabular.rows)  # (U, hidden)
+        for layer in list(self.net)[1:]:
+            h = layer(h)
+        return h.index_select(0, tabular.inverse)  # (U, n_actions) -> (B, n_actions)
 
     def act(self, obs: torch.Tensor, deterministic: bool, rng: np.random.Generator | None) -> torch.Tensor:
         """Mode (argmax) or a sample by the Gumbel-max trick with noise from ``rng``: int64 ``(B,)``."""
