@@ -245,3 +245,46 @@ def test_per_thousand() -> None:
     assert per_thousand(3, 1500) == 2.0 and per_thousand(0, 0) == 0.0
     with pytest.raises(ValueError, match="count >= 0"):
         per_thousand(-1, 10)
+
+
+def _rebuilt(d: TransitionDataset) -> TransitionDataset:
+    """The same columns through the checking, copying constructor."""
+    return TransitionDataset(
+        observations=d.observations,
+        actions=d.actions,
+        rewards=d.rewards,
+        next_observations=d.next_observations,
+        terminations=d.terminations,
+        truncations=d.truncations,
+        episode_ids=d.episode_ids,
+        infos=dict(d.infos),
+        allow_empty=True,
+    )
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 12), m=st.integers(1, 12), seed=st.integers(0, 1000), data=st.data())
+def test_derived_datasets_equal_constructed_ones_and_are_frozen(n: int, m: int, seed: int, data: st.DataObject) -> None:
+    # subset / concat / with_rewards skip the constructor's checks and copies (their inputs passed them already);
+    # the result must be the dataset the constructor would build, and just as immutable.
+    a, b = make(n, seed=seed), make(m, seed=seed + 1)
+    idx = np.array(data.draw(st.lists(st.integers(0, n - 1), max_size=10)), dtype=np.int64)
+    rewards = np.arange(n, dtype=np.float64)
+    for derived in (a.concat(b), a.subset(idx), a.subset(slice(1, None, 2)), a.with_rewards(rewards)):
+        assert derived == _rebuilt(derived)
+        for col in (derived.observations, derived.rewards, derived.terminations, *derived.infos.values()):
+            assert not col.flags.writeable and col.flags.c_contiguous
+        assert derived.rewards.dtype == np.float32 and derived.observations.dtype == np.float32
+    relabelled = a.with_rewards(rewards)
+    rewards[0] = 99.0  # the caller's array stays the caller's: the dataset holds its own copy
+    assert relabelled.rewards[0] == 0.0
+
+
+def test_with_rewards_checks_the_new_rewards() -> None:
+    d = make(4)
+    with pytest.raises(ValueError, match=r"rewards: non-finite value at index 2"):
+        d.with_rewards(np.array([0.0, 1.0, np.nan, 2.0]))
+    with pytest.raises(ValueError, match=r"with_rewards: expected shape \(4,\), got \(3,\)"):
+        d.with_rewards(np.zeros(3))
+    with pytest.raises(ValueError, match="rewards: expected a numeric array"):
+        d.with_rewards(np.array(["a", "b", "c", "d"]))

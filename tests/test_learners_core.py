@@ -555,3 +555,26 @@ def test_train_online_validates_arguments() -> None:
         train_online(TinyChain(), 0, np.random.default_rng(0))
     with pytest.raises(TypeError, match=r"rng must be a numpy.random.Generator"):
         train_online(TinyChain(), 5, 0)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_nan_inside_fit_is_named_outside_the_metrics_window_too(algo: str) -> None:
+    # fit computes diagnostics only for its last METRICS_WINDOW updates; before that it checks the summed loss and,
+    # when that is not finite, names the first non-finite loss exactly as update() does.
+    learner = build(algo, "discrete")
+    data = TensorData.from_dataset(random_dataset("discrete"))
+    data.rewards[:] = math.nan  # every batch is bad: the very first update must raise
+    with pytest.raises(FloatingPointError, match=r"loss 'q1_loss' became nan at update step 0"):
+        learner.fit(data, 500, np.random.default_rng(0))
+    assert learner.n_updates == 0
+
+
+def test_fit_returns_the_same_metrics_as_updates_that_all_compute_them() -> None:
+    a, b = build("awac", "discrete"), build("awac", "discrete")
+    data = TensorData.from_dataset(random_dataset("discrete"))
+    fitted = a.fit(data, 150, np.random.default_rng(0))
+    rng = np.random.default_rng(0)
+    window = [b.update(data.sample(b.config.batch_size, rng)) for _ in range(150)][-100:]
+    assert fitted == {k: float(np.mean([m[k] for m in window])) for k in window[-1]}
+    for k, v in a.state_dict()["modules"]["critic"].items():
+        assert torch.equal(v, b.state_dict()["modules"]["critic"][k]), k

@@ -46,9 +46,10 @@ def _state(net: nn.Module, opt: torch.optim.Optimizer) -> list[torch.Tensor]:
         lambda ps: torch.optim.Adam(ps, lr=1e-2, fused=True),
         lambda ps: torch.optim.Adam(ps, lr=1e-2),
         lambda ps: torch.optim.AdamW(ps, lr=1e-2, weight_decay=0.1),
+        lambda ps: torch.optim.AdamW(ps, lr=1e-2, weight_decay=0.1, fused=True),
         lambda ps: torch.optim.Adam([{"params": ps[:2], "lr": 1e-2}, {"params": ps[2:], "lr": 3e-3}], fused=True),
     ],
-    ids=["adam-fused", "adam", "adamw", "two-groups"],
+    ids=["adam-fused", "adam", "adamw", "adamw-fused", "two-groups"],
 )
 def test_lean_step_is_bit_identical_to_adam_step(make: object) -> None:
     ref_net, lean_net = _net(0), _net(0)
@@ -100,3 +101,15 @@ def test_parameters_without_gradient_are_skipped_like_adam() -> None:
 def test_rejects_other_optimisers() -> None:
     with pytest.raises(TypeError, match=r"expected torch\.optim\.Adam or AdamW, got SGD"):
         LeanAdam(torch.optim.SGD(_net(0).parameters(), lr=0.1))  # type: ignore[arg-type]
+
+
+def test_foreach_adamw_is_bit_identical_to_the_per_tensor_loop() -> None:
+    # The domain classifiers use AdamW(foreach=True) for speed; records made with the per-tensor default must
+    # still rerun byte-identically, which needs the two implementations to agree bit for bit.
+    ref_net, fast_net = _net(0), _net(0)
+    ref_opt = torch.optim.AdamW(ref_net.parameters(), lr=1e-2, weight_decay=0.1, foreach=False)
+    fast_opt = torch.optim.AdamW(fast_net.parameters(), lr=1e-2, weight_decay=0.1, foreach=True)
+    _train(ref_net, ref_opt, None, 25, seed=3)
+    _train(fast_net, fast_opt, LeanAdam(fast_opt), 25, seed=3)
+    for a, b in zip(_state(ref_net, ref_opt), _state(fast_net, fast_opt), strict=True):
+        assert torch.equal(a, b)

@@ -4,8 +4,8 @@
 profiler and hook wrappers. At this project's network sizes (2×64 on the gridworld) that bookkeeping costs more
 than the update arithmetic itself. :class:`LeanAdam` collects the lists once, after the optimiser's own first
 step has created its state, and then calls the functional ``torch.optim.adam.adam`` that ``Adam.step`` calls,
-with the same arguments — so weights and moments are bit-identical to ``Adam.step`` (tests/test_optim.py), and
-records made before it rerun byte-identically.
+with the same arguments (for fused groups, the two kernels that function ends in) — so weights and moments are
+bit-identical to ``Adam.step`` (tests/test_optim.py), and records made before it rerun byte-identically.
 """
 
 from __future__ import annotations
@@ -53,6 +53,9 @@ class LeanAdam:
                 self._groups = None
                 return
             params = list(group["params"])
+            if len({(p.device, p.dtype) for p in params}) > 1:  # the direct fused call takes one device and dtype
+                self._groups = None
+                return
             states = [self.optimizer.state[p] for p in params]
             if any(len(s) == 0 or torch.is_complex(p) for s, p in zip(states, params, strict=True)):
                 self._groups = None
@@ -84,6 +87,28 @@ class LeanAdam:
                 group_grads = grads[begin : begin + len(params)]
                 begin += len(params)
                 beta1, beta2 = group["betas"]
+                if group["fused"] and not torch.is_tensor(beta1) and not torch.is_tensor(beta2):
+                    # What torch.optim.adam._fused_adam does for one device and dtype, minus its regrouping.
+                    torch._foreach_add_(steps, 1)
+                    kernel = torch._fused_adamw_ if group["decoupled_weight_decay"] else torch._fused_adam_
+                    kernel(
+                        params,
+                        group_grads,  # type: ignore[arg-type]
+                        exp_avgs,
+                        exp_avg_sqs,
+                        [],
+                        steps,
+                        amsgrad=False,
+                        lr=group["lr"],
+                        beta1=beta1,
+                        beta2=beta2,
+                        weight_decay=group["weight_decay"],
+                        eps=group["eps"],
+                        maximize=group["maximize"],
+                        grad_scale=None,
+                        found_inf=None,
+                    )
+                    continue
                 adam(
                     params,
                     group_grads,  # type: ignore[arg-type]

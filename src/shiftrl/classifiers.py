@@ -276,10 +276,13 @@ class DomainClassifier:
             torch.manual_seed(seed)
             self.sa_net = _mlp(self._sa_dim, config.hidden_sizes)
             self.residual_net = _mlp(self._in_dim, config.hidden_sizes)
+        # foreach: the multi-tensor kernels compute the same elementwise update as the default per-tensor loop
+        # (bit-identical weights, tests/test_optim.py) in a few calls instead of ~10 per tensor.
         self._optimizer = torch.optim.AdamW(
             [*self.sa_net.parameters(), *self.residual_net.parameters()],
             lr=config.lr,
             weight_decay=config.weight_decay,
+            foreach=True,
         )
         self._adam = LeanAdam(self._optimizer)
         # A distinct stream from the init seed, so the noise is not correlated with the initial weights.

@@ -30,6 +30,13 @@ def _readonly(array: np.ndarray) -> np.ndarray:
     return out
 
 
+def _frozen(array: np.ndarray) -> np.ndarray:
+    # A new array (or a view of a frozen one) made by a dataset operation: C-contiguous and read-only, in place.
+    out = np.ascontiguousarray(array)
+    out.flags.writeable = False
+    return out
+
+
 def check_discrete_actions(actions: np.ndarray, space: gym.spaces.Discrete, prefix: str = "") -> None:
     """Raise ``ValueError`` unless ``actions`` are integers of shape ``(N,)`` inside ``space``.
 
@@ -236,6 +243,27 @@ class TransitionDataset:
 
     __hash__ = None  # type: ignore[assignment]
 
+    @classmethod
+    def _derived(
+        cls,
+        columns: Mapping[str, np.ndarray],
+        episode_ids: np.ndarray | None,
+        infos: Mapping[str, np.ndarray],
+    ) -> TransitionDataset:
+        """A dataset from columns that dataset operations derived from valid datasets (concatenated, indexed or
+        reused): the checks and copies of construction are skipped, because every value already passed them —
+        re-checking 100k one-hot rows on every concatenation cost ~0.3 s per Algorithm 2 iteration. The arrays
+        must be new or views of frozen arrays: they are frozen in place, never copied."""
+        out = object.__new__(cls)
+        set_ = object.__setattr__
+        for k in _CORE:
+            set_(out, k, _frozen(columns[k]))
+        set_(out, "episode_ids", None if episode_ids is None else _frozen(episode_ids))
+        set_(out, "infos", {k: _frozen(v) for k, v in sorted(infos.items())})
+        set_(out, "action_space", None)
+        set_(out, "allow_empty", True)
+        return out
+
     def _columns(self) -> dict[str, Any]:
         cols: dict[str, Any] = {k: getattr(self, k) for k in _CORE}
         cols["episode_ids"] = self.episode_ids
@@ -256,11 +284,10 @@ class TransitionDataset:
                 bad = int(idx[(idx >= len(self)) | (idx < -len(self))][0])
                 raise IndexError(f"subset: index {bad} out of range for a dataset of {len(self)} transitions")
         cols = self._columns()
-        return TransitionDataset(
-            **{k: cols[k][idx] for k in _CORE},
-            episode_ids=None if self.episode_ids is None else self.episode_ids[idx],
-            infos={k: v[idx] for k, v in self.infos.items()},
-            allow_empty=True,
+        return TransitionDataset._derived(
+            {k: cols[k][idx] for k in _CORE},
+            None if self.episode_ids is None else self.episode_ids[idx],
+            {k: v[idx] for k, v in self.infos.items()},
         )
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> TransitionDataset:
@@ -276,9 +303,13 @@ class TransitionDataset:
         rewards = np.asarray(rewards)
         if rewards.shape != (len(self),):
             raise ValueError(f"with_rewards: expected shape ({len(self)},), got {rewards.shape}")
+        if rewards.dtype.kind not in "fiub":
+            raise ValueError(f"rewards: expected a numeric array of shape ({len(self)},), got {rewards.dtype}")
+        new_rewards = rewards.astype(np.float32, copy=False)
+        _first_nonfinite("rewards", new_rewards)
         cols = self._columns()
-        cols["rewards"] = rewards
-        return TransitionDataset(**cols, allow_empty=True)  # type: ignore[arg-type]
+        cols["rewards"] = _readonly(new_rewards)  # the caller keeps its array; the other columns are shared
+        return TransitionDataset._derived(cols, cols["episode_ids"], cols["infos"])
 
     def with_infos(self, **columns: np.ndarray) -> TransitionDataset:
         """A copy with info columns added or replaced."""
@@ -320,7 +351,7 @@ class TransitionDataset:
             episode_ids = np.concatenate(parts)
         keys = set(first.infos).intersection(*(d.infos for d in datasets[1:]))
         infos = {k: np.concatenate([d.infos[k] for d in datasets]) for k in sorted(keys)}
-        return TransitionDataset(**cols, episode_ids=episode_ids, infos=infos, allow_empty=True)  # type: ignore[arg-type]
+        return TransitionDataset._derived(cols, episode_ids, infos)
 
     def episode_boundaries(self) -> np.ndarray:
         """Start index of every episode, plus ``len(self)`` at the end (int64).

@@ -162,16 +162,16 @@ class AWACLearner(LearnerBase):
     def _polyak_pairs(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
         return list(self.critic.parameters()), list(self.critic_target.parameters())
 
-    def _losses(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def _losses(self, batch: Batch, metrics: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         if self.spec.discrete:
-            return self._losses_discrete(batch)
+            return self._losses_discrete(batch, metrics)
         return self._losses_continuous(batch)
 
     def _weights(self, advantages: torch.Tensor) -> torch.Tensor:
         cfg = self.config
         return advantage_weights(advantages, cfg.lam, cfg.weight_normalisation, cfg.max_weight)
 
-    def _losses_discrete(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def _losses_discrete(self, batch: Batch, metrics: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         assert isinstance(self.actor, CategoricalPolicy)
         cfg = self.config
         actions = self._discrete_index(batch.actions)
@@ -194,13 +194,16 @@ class AWACLearner(LearnerBase):
             adv = q_min.gather(1, actions.unsqueeze(1)).squeeze(1) - expected_value(probs.detach(), q_min)
             weights = self._weights(adv)
         actor_loss = weighted_nll(log_probs.gather(1, actions.unsqueeze(1)).squeeze(1), weights)
+        total = critic_losses.sum() + actor_loss
+        if not metrics:
+            return total, {}
 
-        metrics = {f"q{i + 1}_loss": critic_losses[i] for i in range(n)}
-        metrics["actor_loss"] = actor_loss
-        metrics["q_mean"] = q_taken.detach().mean()
-        metrics["weight_max"] = weights.max()
-        metrics["entropy"] = categorical_entropy(probs.detach(), log_probs.detach()).mean()
-        return critic_losses.sum() + actor_loss, metrics
+        named = {f"q{i + 1}_loss": critic_losses[i] for i in range(n)}
+        named["actor_loss"] = actor_loss
+        named["q_mean"] = q_taken.detach().mean()
+        named["weight_max"] = weights.max()
+        named["entropy"] = categorical_entropy(probs.detach(), log_probs.detach()).mean()
+        return total, named
 
     def _losses_continuous(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         assert isinstance(self.actor, TanhGaussianPolicy)

@@ -404,8 +404,10 @@ class LearnerBase(ABC):
         """(online, target) parameter lists for the Polyak average (may be empty)."""
 
     @abstractmethod
-    def _losses(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """(sum of losses to minimise, metrics as 0-d tensors) for one batch; must not change any weight."""
+    def _losses(self, batch: Batch, metrics: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """(sum of losses to minimise, metrics as 0-d tensors) for one batch; must not change any weight.
+
+        ``metrics=False``: the caller only needs the sum, and a learner may skip its diagnostics."""
 
     @abstractmethod
     def _act_tensor(self, obs: torch.Tensor, deterministic: bool, noise: np.random.Generator | None) -> torch.Tensor:
@@ -429,16 +431,24 @@ class LearnerBase(ABC):
 
     def update(self, batch: Batch) -> dict[str, float]:
         """One gradient step on ``batch``; raises ``FloatingPointError`` (before touching weights) on NaN/inf."""
-        total, metrics = self._losses(batch)
-        names = list(metrics)
-        values = torch.stack([metrics[k].detach().float() for k in names]).tolist()  # the one sync per update
-        for name, value in zip(names, values, strict=True):
-            if not math.isfinite(value):
-                kind = "loss" if name.endswith("loss") else "metric"
+        return self._update(batch, metrics=True)
+
+    def _update(self, batch: Batch, metrics: bool) -> dict[str, float]:
+        """:meth:`update`; with ``metrics=False`` (``fit``, outside its metrics window) the diagnostics are neither
+        computed nor returned and the finiteness check reads the summed loss only; the gradient step is the same.
+        """
+        total, named = self._losses(batch, metrics)
+        if metrics:
+            names = list(named)
+            values = torch.stack([named[k].detach().float() for k in names]).tolist()  # the one sync per update
+            self._check_finite(names, values)
+        else:
+            names, values = [], []
+            if not math.isfinite(float(total.detach())):  # the one sync per update
+                _, named = self._losses(batch)  # a non-finite sum has a non-finite part: name it
+                self._check_finite(list(named), torch.stack([v.detach().float() for v in named.values()]).tolist())
                 raise FloatingPointError(
-                    f"{type(self).__name__}: {kind} {name!r} became {value} at update step {self._step}; "
-                    f"weights are left as they were before this step (check the data for extreme rewards or "
-                    f"observations, or lower the learning rates)"
+                    f"{type(self).__name__}: the summed loss became {float(total.detach())} at update step {self._step}"
                 )
         self._adam.zero_grad()
         total.backward()  # type: ignore[no-untyped-call]
@@ -448,6 +458,17 @@ class LearnerBase(ABC):
                 torch._foreach_lerp_(self._target_params, self._online_params, self._tau())
         self._step += 1
         return dict(zip(names, values, strict=True))
+
+    def _check_finite(self, names: list[str], values: list[float]) -> None:
+        """Raise the precise ``FloatingPointError`` for the first non-finite loss or metric, if any."""
+        for name, value in zip(names, values, strict=True):
+            if not math.isfinite(value):
+                kind = "loss" if name.endswith("loss") else "metric"
+                raise FloatingPointError(
+                    f"{type(self).__name__}: {kind} {name!r} became {value} at update step {self._step}; "
+                    f"weights are left as they were before this step (check the data for extreme rewards or "
+                    f"observations, or lower the learning rates)"
+                )
 
     def _tau(self) -> float:
         return float(self.config.tau)
@@ -516,8 +537,11 @@ class LearnerBase(ABC):
             bar.start()
             task = bar.add_task(f"{self.algorithm} updates", total=int(steps))
         try:
+            first_logged = int(steps) - METRICS_WINDOW  # only the last updates' metrics are returned
             for i in range(int(steps)):
-                window.append(self.update(data.sample(batch_size, rng)))
+                step_metrics = self._update(data.sample(batch_size, rng), metrics=i >= first_logged)
+                if step_metrics:
+                    window.append(step_metrics)
                 if bar is not None and (i + 1) % 100 == 0:
                     bar.update(task, completed=i + 1)
         finally:

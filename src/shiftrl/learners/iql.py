@@ -111,7 +111,7 @@ class IQLLearner(LearnerBase):
     def _polyak_pairs(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
         return list(self.critic.parameters()), list(self.critic_target.parameters())
 
-    def _losses(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def _losses(self, batch: Batch, with_metrics: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         cfg = self.config
         n = cfg.n_critics
         if self.spec.discrete:

@@ -145,12 +145,18 @@ class EnsembleMLP(nn.Module):
             flat = x.flatten(1)
             h = flat.unsqueeze(0).expand(self.n_members, *flat.shape)  # (E, B, in), no copy
             start = 0
+        if tabular is not None:
+            # The same ops as the dense loop below, called directly: module calls cost more than these
+            # (U, 64) products on a CPU.
+            for layer in list(self.layers)[1:]:
+                assert isinstance(layer, EnsembleLinear)
+                w, b = (layer.weight.detach(), layer.bias.detach()) if detach_params else (layer.weight, layer.bias)
+                h = torch.baddbmm(b, torch.relu_(h), w)
+            return h.index_select(1, tabular.inverse)  # (E, U, out) -> (E, B, out)
         for i in range(start, last + 1):
             if i > 0:
                 h = torch.relu_(h)  # in place is safe: baddbmm/add backward needs inputs, not outputs
             h = self.layers[i](h, detach_params)
-        if tabular is not None:
-            h = h.index_select(1, tabular.inverse)  # (E, U, out) -> (E, B, out)
         return h
 
 
@@ -170,7 +176,8 @@ class CategoricalPolicy(nn.Module):
         assert isinstance(first, nn.Linear)
         h = _tabular_first_layer(first.weight.t(), first.bias, tabular.rows)  # (U, hidden)
         for layer in list(self.net)[1:]:
-            h = layer(h)
+            # nn.Linear and nn.ReLU(inplace=True) as their forward calls them, without the module call.
+            h = F.linear(h, layer.weight, layer.bias) if isinstance(layer, nn.Linear) else torch.relu_(h)
         return h.index_select(0, tabular.inverse)  # (U, n_actions) -> (B, n_actions)
 
     def act(self, obs: torch.Tensor, deterministic: bool, rng: np.random.Generator | None) -> torch.Tensor:

@@ -145,7 +145,7 @@ class SACLearner(LearnerBase):
         """Current entropy temperature α."""
         return float(self.temperature.log_alpha.detach().exp())
 
-    def _losses(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def _losses(self, batch: Batch, with_metrics: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         if self.spec.discrete:
             return self._losses_discrete(batch)
         return self._losses_continuous(batch)
