@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 
 import pytest
 import torch
@@ -40,6 +41,26 @@ def _state(net: nn.Module, opt: torch.optim.Optimizer) -> list[torch.Tensor]:
     return out
 
 
+def _fused(params: list[torch.Tensor]) -> torch.optim.Optimizer:
+    return torch.optim.Adam(params, lr=1e-2, fused=True)
+
+
+def _pair(
+    make: Callable[[list[torch.Tensor]], torch.optim.Optimizer],
+) -> tuple[nn.Module, torch.optim.Optimizer, nn.Module, torch.optim.Optimizer, LeanAdam]:
+    """Two identical networks, each with its optimiser from ``make``; the second stepped through LeanAdam."""
+    ref_net, lean_net = _net(0), _net(0)
+    ref_opt, lean_opt = make(list(ref_net.parameters())), make(list(lean_net.parameters()))
+    return ref_net, ref_opt, lean_net, lean_opt, LeanAdam(lean_opt)  # type: ignore[arg-type]
+
+
+def _assert_same(
+    ref_net: nn.Module, ref_opt: torch.optim.Optimizer, net: nn.Module, opt: torch.optim.Optimizer
+) -> None:
+    for a, b in zip(_state(ref_net, ref_opt), _state(net, opt), strict=True):
+        assert torch.equal(a, b)
+
+
 @pytest.mark.parametrize(
     "make",
     [
@@ -51,22 +72,15 @@ def _state(net: nn.Module, opt: torch.optim.Optimizer) -> list[torch.Tensor]:
     ],
     ids=["adam-fused", "adam", "adamw", "adamw-fused", "two-groups"],
 )
-def test_lean_step_is_bit_identical_to_adam_step(make: object) -> None:
-    ref_net, lean_net = _net(0), _net(0)
-    ref_opt = make(list(ref_net.parameters()))  # type: ignore[operator]
-    lean_opt = make(list(lean_net.parameters()))  # type: ignore[operator]
-    lean = LeanAdam(lean_opt)
+def test_lean_step_is_bit_identical_to_adam_step(make: Callable[[list[torch.Tensor]], torch.optim.Optimizer]) -> None:
+    ref_net, ref_opt, lean_net, lean_opt, lean = _pair(make)
     _train(ref_net, ref_opt, None, 25, seed=1)
     _train(lean_net, lean_opt, lean, 25, seed=1)
-    for a, b in zip(_state(ref_net, ref_opt), _state(lean_net, lean_opt), strict=True):
-        assert torch.equal(a, b)
+    _assert_same(ref_net, ref_opt, lean_net, lean_opt)
 
 
 def test_lean_step_after_load_state_dict_uses_the_loaded_buffers() -> None:
-    ref_net, lean_net = _net(0), _net(0)
-    ref_opt = torch.optim.Adam(ref_net.parameters(), lr=1e-2, fused=True)
-    lean_opt = torch.optim.Adam(lean_net.parameters(), lr=1e-2, fused=True)
-    lean = LeanAdam(lean_opt)
+    ref_net, ref_opt, lean_net, lean_opt, lean = _pair(_fused)
     _train(ref_net, ref_opt, None, 5, seed=1)
     _train(lean_net, lean_opt, lean, 3, seed=7)  # diverge, then restore the reference's state
     lean_net.load_state_dict(ref_net.state_dict())
@@ -74,15 +88,11 @@ def test_lean_step_after_load_state_dict_uses_the_loaded_buffers() -> None:
     lean.invalidate()
     _train(ref_net, ref_opt, None, 5, seed=2)
     _train(lean_net, lean_opt, lean, 5, seed=2)
-    for a, b in zip(_state(ref_net, ref_opt), _state(lean_net, lean_opt), strict=True):
-        assert torch.equal(a, b)
+    _assert_same(ref_net, ref_opt, lean_net, lean_opt)
 
 
 def test_parameters_without_gradient_are_skipped_like_adam() -> None:
-    ref_net, lean_net = _net(0), _net(0)
-    ref_opt = torch.optim.Adam(ref_net.parameters(), lr=1e-2, fused=True)
-    lean_opt = torch.optim.Adam(lean_net.parameters(), lr=1e-2, fused=True)
-    lean = LeanAdam(lean_opt)
+    ref_net, ref_opt, lean_net, lean_opt, lean = _pair(_fused)
     _train(ref_net, ref_opt, None, 2, seed=1)
     _train(lean_net, lean_opt, lean, 2, seed=1)
     for net, opt, lean_or_none in ((ref_net, ref_opt, None), (lean_net, lean_opt, lean)):
@@ -94,8 +104,7 @@ def test_parameters_without_gradient_are_skipped_like_adam() -> None:
             opt.step()
         else:
             lean_or_none.step()
-    for a, b in zip(_state(ref_net, ref_opt), _state(lean_net, lean_opt), strict=True):
-        assert torch.equal(a, b)
+    _assert_same(ref_net, ref_opt, lean_net, lean_opt)
 
 
 def test_rejects_other_optimisers() -> None:

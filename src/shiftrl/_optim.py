@@ -87,27 +87,22 @@ class LeanAdam:
                 group_grads = grads[begin : begin + len(params)]
                 begin += len(params)
                 beta1, beta2 = group["betas"]
+                hyper: dict[str, Any] = {
+                    "amsgrad": False,
+                    "lr": group["lr"],
+                    "beta1": beta1,
+                    "beta2": beta2,
+                    "weight_decay": group["weight_decay"],
+                    "eps": group["eps"],
+                    "maximize": group["maximize"],
+                    "grad_scale": None,
+                    "found_inf": None,
+                }
                 if group["fused"] and not torch.is_tensor(beta1) and not torch.is_tensor(beta2):
                     # What torch.optim.adam._fused_adam does for one device and dtype, minus its regrouping.
                     torch._foreach_add_(steps, 1)
                     kernel = torch._fused_adamw_ if group["decoupled_weight_decay"] else torch._fused_adam_
-                    kernel(
-                        params,
-                        group_grads,  # type: ignore[arg-type]
-                        exp_avgs,
-                        exp_avg_sqs,
-                        [],
-                        steps,
-                        amsgrad=False,
-                        lr=group["lr"],
-                        beta1=beta1,
-                        beta2=beta2,
-                        weight_decay=group["weight_decay"],
-                        eps=group["eps"],
-                        maximize=group["maximize"],
-                        grad_scale=None,
-                        found_inf=None,
-                    )
+                    kernel(params, group_grads, exp_avgs, exp_avg_sqs, [], steps, **hyper)  # type: ignore[arg-type]
                     continue
                 adam(
                     params,
@@ -116,19 +111,11 @@ class LeanAdam:
                     exp_avg_sqs,
                     [],
                     steps,
-                    amsgrad=False,
                     has_complex=False,
-                    beta1=beta1,
-                    beta2=beta2,
-                    lr=group["lr"],
-                    weight_decay=group["weight_decay"],
-                    eps=group["eps"],
-                    maximize=group["maximize"],
                     foreach=group["foreach"],
                     capturable=False,
                     differentiable=False,
                     fused=group["fused"],
-                    grad_scale=None,
-                    found_inf=None,
                     decoupled_weight_decay=group["decoupled_weight_decay"],
+                    **hyper,
                 )
