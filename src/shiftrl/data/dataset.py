@@ -30,6 +30,15 @@ def _readonly(array: np.ndarray) -> np.ndarray:
     return out
 
 
+def _float_rewards(rewards: np.ndarray, n: int) -> np.ndarray:
+    """Checked rewards: numeric ``(n,)`` and finite, as float32 (not copied when already float32)."""
+    if rewards.ndim != 1 or rewards.dtype.kind not in "fiub":
+        raise ValueError(f"rewards: expected a numeric array of shape ({n},), got {rewards.dtype} {rewards.shape}")
+    out = rewards.astype(np.float32, copy=False)
+    _first_nonfinite("rewards", out)
+    return out
+
+
 def _frozen(array: np.ndarray) -> np.ndarray:
     # A new array (or a view of a frozen one) made by a dataset operation: C-contiguous and read-only, in place.
     out = np.ascontiguousarray(array)
@@ -133,11 +142,7 @@ class TransitionDataset:
         _first_nonfinite("observations", obs)
         _first_nonfinite("next_observations", nobs)
 
-        rewards = columns["rewards"]
-        if rewards.ndim != 1 or rewards.dtype.kind not in "fiub":
-            raise ValueError(f"rewards: expected a numeric array of shape ({n},), got {rewards.dtype} {rewards.shape}")
-        rewards = rewards.astype(np.float32, copy=False)
-        _first_nonfinite("rewards", rewards)
+        rewards = _float_rewards(columns["rewards"], n)
 
         actions = self._check_actions(columns["actions"], n)
         flags = {}
@@ -303,12 +308,9 @@ class TransitionDataset:
         rewards = np.asarray(rewards)
         if rewards.shape != (len(self),):
             raise ValueError(f"with_rewards: expected shape ({len(self)},), got {rewards.shape}")
-        if rewards.dtype.kind not in "fiub":
-            raise ValueError(f"rewards: expected a numeric array of shape ({len(self)},), got {rewards.dtype}")
-        new_rewards = rewards.astype(np.float32, copy=False)
-        _first_nonfinite("rewards", new_rewards)
         cols = self._columns()
-        cols["rewards"] = _readonly(new_rewards)  # the caller keeps its array; the other columns are shared
+        # The caller keeps its array (copied); the other columns are shared.
+        cols["rewards"] = _readonly(_float_rewards(rewards, len(self)))
         return TransitionDataset._derived(cols, cols["episode_ids"], cols["infos"])
 
     def with_infos(self, **columns: np.ndarray) -> TransitionDataset:

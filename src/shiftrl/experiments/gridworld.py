@@ -279,7 +279,7 @@ transitions got Δr > 0.1 with the symmetric clip, and DARC's final policy oscil
 GRID_AWAC = AWACConfig(hidden_sizes=(64, 64), lam=1.0, tabular_inputs=True)
 """AWAC for the gridworld, the learner of every method of the AWAC presets: 2×64 networks and temperature λ = 1,
 with the one-hot cells evaluated by lookup (``tabular_inputs``: the same networks and gradients up to float
-rounding; 1.25–1.35× as many updates per second, bench/tabular.py; Session 14).
+rounding; 1.32–1.36× as many updates per second, bench/tabular.py; Session 14).
 
 The paper names AWAC and no temperature (d3rlpy's AWAC default is λ = 1, CORL's 0.1). λ = 1 replaces
 :class:`~shiftrl.learners.AWACConfig`'s 0.1 here, decided on every shipped layout with source, target, darc,
@@ -313,8 +313,8 @@ def _preset(**transfer: Any) -> TransferConfig:
     transfer.setdefault("initial_learner_steps", 3000)
     transfer.setdefault("learner_steps_per_iteration", 1000)
     # One evaluation episode: the gridworld's dynamics and start are deterministic and the evaluated policy is
-    # greedy, so every episode repeats the first one exactly (each of the 1,540 evaluation rows of the Session 13 records has a return std of 0);
-    # nine more copies only cost time — a failing policy's episode is 500 steps.
+    # greedy, so every episode repeats the first one exactly (each of the 1,540 evaluation rows of the Session 13
+    # records has a return std of 0); nine more copies only cost time — a failing policy's episode is 500 steps.
     transfer.setdefault("eval_episodes", 1)
     return TransferConfig(**transfer)
 

@@ -91,8 +91,9 @@ class AWACConfig:
     """Discrete actions and one-hot observations (a tabular state, e.g. a gridworld cell): evaluate actor and
     critics once per distinct state of a batch, the first layer as a row lookup. The same networks, losses and
     gradients, summed in another order, so results agree with the dense path up to float rounding, not bit for
-    bit; 1.35× as many updates per second on the paper layout's 100 cells, 1.25× on maze's 144 (bench/tabular.py). Data that are not all one-hot use the dense
-    path. Off by default so that records made before it rerun byte-identically; the gridworld presets turn it on."""
+    bit; 1.36× as many updates per second on the paper layout's 100 cells, 1.32× on maze's 144 (bench/tabular.py).
+    Data that are not all one-hot use the dense path. Off by default so that records made before it rerun
+    byte-identically; the gridworld presets turn it on."""
     log_std_min: float = -5.0
     """Lower bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
     log_std_max: float = 2.0

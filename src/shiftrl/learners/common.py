@@ -439,14 +439,11 @@ class LearnerBase(ABC):
         """
         total, named = self._losses(batch, metrics)
         if metrics:
-            names = list(named)
-            values = torch.stack([named[k].detach().float() for k in names]).tolist()  # the one sync per update
-            self._check_finite(names, values)
+            values = self._checked_values(named)  # the one sync per update
         else:
-            names, values = [], []
+            values = {}
             if not math.isfinite(float(total.detach())):  # the one sync per update
-                _, named = self._losses(batch)  # a non-finite sum has a non-finite part: name it
-                self._check_finite(list(named), torch.stack([v.detach().float() for v in named.values()]).tolist())
+                self._checked_values(self._losses(batch)[1])  # a non-finite sum has a non-finite part: name it
                 raise FloatingPointError(
                     f"{type(self).__name__}: the summed loss became {float(total.detach())} at update step {self._step}"
                 )
@@ -457,11 +454,12 @@ class LearnerBase(ABC):
             with torch.no_grad():
                 torch._foreach_lerp_(self._target_params, self._online_params, self._tau())
         self._step += 1
-        return dict(zip(names, values, strict=True))
+        return values
 
-    def _check_finite(self, names: list[str], values: list[float]) -> None:
-        """Raise the precise ``FloatingPointError`` for the first non-finite loss or metric, if any."""
-        for name, value in zip(names, values, strict=True):
+    def _checked_values(self, named: dict[str, torch.Tensor]) -> dict[str, float]:
+        """The metrics as floats (one sync); the precise ``FloatingPointError`` for the first non-finite one."""
+        values = dict(zip(named, torch.stack([v.detach().float() for v in named.values()]).tolist(), strict=True))
+        for name, value in values.items():
             if not math.isfinite(value):
                 kind = "loss" if name.endswith("loss") else "metric"
                 raise FloatingPointError(
@@ -469,6 +467,7 @@ class LearnerBase(ABC):
                     f"weights are left as they were before this step (check the data for extreme rewards or "
                     f"observations, or lower the learning rates)"
                 )
+        return values
 
     def _tau(self) -> float:
         return float(self.config.tau)

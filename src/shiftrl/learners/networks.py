@@ -72,11 +72,6 @@ def one_hot_index(observations: np.ndarray) -> np.ndarray | None:
     return out
 
 
-def _tabular_first_layer(weight: torch.Tensor, bias: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-    """``one_hot(rows) @ W + b`` as a lookup: ``weight`` ``(in, out)``, ``bias`` ``(out,)`` → ``(U, out)``."""
-    return weight.index_select(0, rows) + bias
-
-
 def _mlp_layers(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn.Sequential:
     layers: list[nn.Module] = []
     d = in_dim
@@ -111,10 +106,13 @@ class EnsembleLinear(nn.Module):
         self.weight = nn.Parameter(torch.empty(n_members, in_features, out_features).uniform_(-bound, bound))
         self.bias = nn.Parameter(torch.empty(n_members, 1, out_features).uniform_(-bound, bound))
 
+    def params(self, detach: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """(weight ``(E, in, out)``, bias ``(E, 1, out)``), cut from autograd when ``detach``."""
+        return (self.weight.detach(), self.bias.detach()) if detach else (self.weight, self.bias)
+
     def forward(self, x: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
-        if detach_params:
-            return torch.baddbmm(self.bias.detach(), x, self.weight.detach())
-        return torch.baddbmm(self.bias, x, self.weight)
+        weight, bias = self.params(detach_params)
+        return torch.baddbmm(bias, x, weight)
 
 
 class EnsembleMLP(nn.Module):
@@ -134,30 +132,26 @@ class EnsembleMLP(nn.Module):
         self, x: torch.Tensor, detach_params: bool = False, tabular: TabularIndex | None = None
     ) -> torch.Tensor:
         """``(B, *in_shape) -> (E, B, out_dim)``; with ``tabular`` the rows of ``x`` must be those one-hot states."""
+        if tabular is not None:
+            return self._forward_tabular(tabular, detach_params)
+        flat = x.flatten(1)
+        h = flat.unsqueeze(0).expand(self.n_members, *flat.shape)  # (E, B, in), no copy
         last = len(self.layers) - 1
-        if tabular is not None:
-            first = self.layers[0]
-            assert isinstance(first, EnsembleLinear)
-            w, b = (first.weight.detach(), first.bias.detach()) if detach_params else (first.weight, first.bias)
-            h = w.index_select(1, tabular.rows) + b  # (E, U, out): one lookup per distinct state
-            start = 1
-        else:
-            flat = x.flatten(1)
-            h = flat.unsqueeze(0).expand(self.n_members, *flat.shape)  # (E, B, in), no copy
-            start = 0
-        if tabular is not None:
-            # The same ops as the dense loop below, called directly: module calls cost more than these
-            # (U, 64) products on a CPU.
-            for layer in list(self.layers)[1:]:
-                assert isinstance(layer, EnsembleLinear)
-                w, b = (layer.weight.detach(), layer.bias.detach()) if detach_params else (layer.weight, layer.bias)
-                h = torch.baddbmm(b, torch.relu_(h), w)
-            return h.index_select(1, tabular.inverse)  # (E, U, out) -> (E, B, out)
-        for i in range(start, last + 1):
-            if i > 0:
-                h = torch.relu_(h)  # in place is safe: baddbmm/add backward needs inputs, not outputs
-            h = self.layers[i](h, detach_params)
+        for i, layer in enumerate(self.layers):
+            h = layer(h, detach_params)
+            if i < last:
+                h = torch.relu_(h)  # in place is safe: baddbmm's backward needs its inputs, not its output
         return h
+
+    def _forward_tabular(self, tabular: TabularIndex, detach_params: bool) -> torch.Tensor:
+        # The dense loop's ops on the U distinct states, called directly (module calls cost more than these
+        # (U, 64) products on a CPU); the first layer is a lookup: a one-hot row times W is W's row.
+        h = torch.empty(0)
+        for i, layer in enumerate(self.layers):
+            assert isinstance(layer, EnsembleLinear)
+            weight, bias = layer.params(detach_params)
+            h = weight.index_select(1, tabular.rows) + bias if i == 0 else torch.baddbmm(bias, torch.relu_(h), weight)
+        return h.index_select(1, tabular.inverse)  # (E, U, out) -> (E, B, out)
 
 
 class CategoricalPolicy(nn.Module):
@@ -174,7 +168,7 @@ class CategoricalPolicy(nn.Module):
             return logits
         first = self.net[0]
         assert isinstance(first, nn.Linear)
-        h = _tabular_first_layer(first.weight.t(), first.bias, tabular.rows)  # (U, hidden)
+        h = first.weight.t().index_select(0, tabular.rows) + first.bias  # (U, hidden): one-hot rows @ Wᵀ, a lookup
         for layer in list(self.net)[1:]:
             # nn.Linear and nn.ReLU(inplace=True) as their forward calls them, without the module call.
             h = F.linear(h, layer.weight, layer.bias) if isinstance(layer, nn.Linear) else torch.relu_(h)
