@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[ray,minari,video,tensorboard,dev]'
+	$(BIN)/python -m pip install --quiet -e '.[ray,mujoco,minari,video,tensorboard,dev]'
 	@touch $(STAMP)
 
 setup: $(STAMP)

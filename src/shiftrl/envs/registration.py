@@ -18,6 +18,9 @@ _SPECS: dict[str, dict[str, Any]] = {
         "entry_point": "shiftrl.envs.highway:SpeedShiftHighwayEnv",
         "kwargs": {"domain": "cityway"},
     },
+    # Any Gymnasium MuJoCo env with a dynamics shift: gym.make("shiftrl/MuJoCo-v0", env_id="Walker2d-v5", ...).
+    # No time limit of its own: the wrapped Gymnasium env keeps its own (1,000 steps for the locomotion tasks).
+    "shiftrl/MuJoCo-v0": {"entry_point": "shiftrl.envs.mujoco:make_shifted", "kwargs": {}},
 }
 
 ENV_IDS: tuple[str, ...] = tuple(_SPECS)
