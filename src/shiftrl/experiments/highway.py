@@ -26,11 +26,7 @@ otherwise idle machine).
 from __future__ import annotations
 
 import contextlib
-import fcntl
-import json
-import os
-import sys
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -40,12 +36,13 @@ import numpy as np
 
 from shiftrl._io import atomic_write_text
 from shiftrl.classifiers import ClassifierConfig
-from shiftrl.config import config_id, to_dict
+from shiftrl.config import config_id
 from shiftrl.data import RandomPolicy, TransitionDataset, collect
 from shiftrl.envs.highway import kinematics_features
 from shiftrl.envs.pool import EnvPool
 from shiftrl.envs.vector import make_vector_env
 from shiftrl.evaluation import evaluate
+from shiftrl.experiments.cache import CACHE_ENV, cache_root, cached_dataset, cached_meta
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.graph import BinsStrategy, GraphConfig, KBinsEmbedding
@@ -76,8 +73,6 @@ __all__ = [
 
 SOURCE_ENV_ID = "shiftrl/Highway-expressway-v0"
 TARGET_ENV_ID = "shiftrl/Highway-cityway-v0"
-CACHE_ENV = "SHIFTRL_CACHE"
-"""Environment variable naming the cache root (default ``~/.cache/shiftrl``); source data go to ``<root>/highway``."""
 
 _CACHE_FORMAT = 2
 """Bumped when the way source data are produced changes without a config change (invalidates old entries).
@@ -214,21 +209,7 @@ def source_data_config(config: HighwayConfig, seed: int) -> SourceDataConfig:
 # ------------------------------------------------------------------------------------------- source cache
 def cache_dir() -> Path:
     """Where source datasets are cached: ``$SHIFTRL_CACHE/highway`` (default ``~/.cache/shiftrl/highway``)."""
-    root = os.environ.get(CACHE_ENV) or str(Path.home() / ".cache" / "shiftrl")
-    return Path(root).expanduser() / "highway"
-
-
-@contextlib.contextmanager
-def _file_lock(path: Path) -> Iterator[None]:
-    # Runs of one seed may execute at the same time in different workers: the first builds, the others wait and
-    # then read its file (an exclusive flock is released by the kernel even if the holder dies).
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("a") as handle:
-        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+    return cache_root() / "highway"
 
 
 def _check_cached(data: TransitionDataset, cfg: SourceDataConfig, path: Path) -> None:
@@ -292,14 +273,7 @@ def build_source_data(cfg: SourceDataConfig) -> tuple[TransitionDataset, dict[st
 def source_references(cfg: SourceDataConfig, directory: Path | None = None) -> dict[str, dict[str, float]]:
     """The reference returns stored with the source data of ``cfg`` (built with the data if missing)."""
     directory = cache_dir() if directory is None else Path(directory)
-    meta = directory / f"{config_id(cfg)}.json"
-    if not meta.exists():
-        source_data(cfg, directory)
-    try:
-        refs = json.loads(meta.read_text(encoding="utf-8"))["references"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"{meta}: no readable 'references' ({exc}); delete the entry to rebuild it") from exc
-    return dict(refs)
+    return dict(cached_meta(cfg, directory, "references", lambda: source_data(cfg, directory)))
 
 
 def source_data(cfg: SourceDataConfig, directory: Path | None = None) -> TransitionDataset:
@@ -307,24 +281,15 @@ def source_data(cfg: SourceDataConfig, directory: Path | None = None) -> Transit
 
     The entry is ``<directory>/<config_id(cfg)>.npz`` (default directory: :func:`cache_dir`) with the config
     beside it as ``.json``; a file that cannot be read or does not match ``cfg`` is reported on stderr and rebuilt.
-    A file lock makes concurrent calls for the same ``cfg`` build it once.
+    A file lock makes concurrent calls for the same ``cfg`` build it once (:mod:`shiftrl.experiments.cache`).
     """
     directory = cache_dir() if directory is None else Path(directory)
-    key = config_id(cfg)
-    path = directory / f"{key}.npz"
-    with _file_lock(directory / f".{key}.lock"):
-        if path.exists():
-            try:
-                data = TransitionDataset.load(path)
-                _check_cached(data, cfg, path)
-                return data
-            except ValueError as exc:
-                print(f"shiftrl: source-data cache {exc}; rebuilding", file=sys.stderr, flush=True)
+
+    def build() -> tuple[TransitionDataset, dict[str, Any]]:
         data, references = build_source_data(cfg)
-        data.save(path)
-        meta = {**to_dict(cfg), "references": references}
-        atomic_write_text(directory / f"{key}.json", json.dumps(meta, indent=2, sort_keys=True) + "\n")
-        return data
+        return data, {"references": references}
+
+    return cached_dataset(cfg, directory, build, lambda data, path: _check_cached(data, cfg, path))
 
 
 # ---------------------------------------------------------------------------------------------- φ embedding
