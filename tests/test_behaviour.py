@@ -143,7 +143,7 @@ def test_policy_support_when_stochastic_waits_for_two_outcomes(when: str, noisy:
 
 def test_policy_support_needs_a_policy_that_gives_probabilities() -> None:
     g = graph_of([(0, 1, 1.0, 2, True)], policy_support=1.0)
-    with pytest.raises(ValueError, match="needs discrete actions and a fallback policy with action_probabilities"):
+    with pytest.raises(ValueError, match="needs a fallback policy with action_probabilities"):
         GraphBehaviourPolicy(g, None, Recorder(0), np.random.default_rng(0))
 
 
@@ -370,3 +370,31 @@ def test_a_trapped_agent_escapes_with_the_untried_action_prior(untried_value: fl
         # An untried (s, a) is recorded once executed, so it is never "untried" twice.
         assert policy.n_untried_steps <= g.n_pairs - 4
         assert data.terminations.any()  # and the episode reaches the goal
+
+
+def test_density_supports_exact_values() -> None:
+    from shiftrl.behaviour import density_supports
+
+    # D = 2: a uniform choice in [-1, 1]² has density 1/4 (log −1.386); support 1 asks at least that.
+    log_d = np.log(np.array([0.25, 0.2499, 1.0, 0.1]))
+    np.testing.assert_array_equal(density_supports(log_d, 2, 1.0), [True, False, True, False])
+    np.testing.assert_array_equal(density_supports(log_d, 2, 0.4), [True, True, True, True])
+    np.testing.assert_array_equal(density_supports(log_d, 2, 0.0), [True] * 4)
+    np.testing.assert_array_equal(density_supports(np.array([-np.inf]), 1, 1.0), [False])
+    with pytest.raises(ValueError, match="is NaN"):
+        density_supports(np.array([np.nan]), 2, 1.0)
+    with pytest.raises(ValueError, match="support must be a finite value >= 0"):
+        density_supports(log_d, 2, -1.0)
+
+
+def test_box_policy_support_needs_a_policy_with_densities() -> None:
+    from shiftrl.graph import ActionEmbedding, GraphConfig, KBinsEmbedding, TransitionGraph
+
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(40, 2)).astype(np.float32)
+    act = rng.uniform(-1, 1, size=(40, 1)).astype(np.float32)
+    g = TransitionGraph(
+        GraphConfig(policy_support=1.0), KBinsEmbedding(n_bins=2).fit(obs), ActionEmbedding(n_bins=2).fit(act)
+    )
+    with pytest.raises(ValueError, match="with Box actions needs a fallback policy with action_log_density"):
+        GraphBehaviourPolicy(g, None, lambda o: np.zeros((len(o), 1), np.float32), rng)

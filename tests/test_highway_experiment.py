@@ -143,7 +143,6 @@ def test_bad_budgets_exit_2(tmp_path: Path, budgets: str) -> None:
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--set", "domains.continuous_actions=true"], "policy_support: needs discrete actions"),
         # The method sets policy_support itself (1.0), so a --set of it applies to a method that does not: ours.
         (["--methods", "ours", "--set", "transfer.graph.policy_support=6"], "at most the number of actions (5), got 6"),
         (

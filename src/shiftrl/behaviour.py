@@ -22,7 +22,7 @@ import numpy as np
 
 from shiftrl.graph import ActionEmbedding, Embedding, TransitionGraph
 
-__all__ = ["BehaviourConfig", "GraphBehaviourPolicy", "policy_supports"]
+__all__ = ["BehaviourConfig", "GraphBehaviourPolicy", "density_supports", "policy_supports"]
 
 
 def policy_supports(probabilities: np.ndarray, actions: np.ndarray, support: float) -> np.ndarray:
@@ -58,6 +58,37 @@ def policy_supports(probabilities: np.ndarray, actions: np.ndarray, support: flo
         raise ValueError(f"policy_supports: actions[{bad}] = {int(a[bad])} is not a column of {n} actions")
     chosen = p[np.arange(len(p)), a]  # (B,) π(a_i | s_i)
     out: np.ndarray = chosen >= support / n
+    return out
+
+
+def density_supports(log_density: np.ndarray, act_dim: int, support: float) -> np.ndarray:
+    """Continuous actions: whether ``π(a_i|s_i) ≥ support × 2^−D``, the density of a uniform choice in [-1, 1]^D.
+
+    The counterpart of :func:`policy_supports` for a Box: the learned policy supports an action when it gives it at
+    least ``support`` times the density of a uniform choice (``log_density`` is log π in the tanh policy's unit
+    box, :meth:`~shiftrl.learners.common.LearnerBase.action_log_density`, where the uniform density is 2^−D
+    whatever the Box's bounds). ``support = 0`` supports every action.
+
+    Args:
+        log_density: ``(B,)`` log π(a_i | s_i).
+        act_dim: D, the action dimension.
+        support: the threshold relative to uniform, ``>= 0``.
+
+    Returns:
+        bool ``(B,)``.
+    """
+    d = np.asarray(log_density, dtype=np.float64)
+    if d.ndim != 1:
+        raise ValueError(f"density_supports: expected log densities of shape (B,), got {d.shape}")
+    if np.isnan(d).any():
+        raise ValueError(f"density_supports: log_density[{int(np.flatnonzero(np.isnan(d))[0])}] is NaN")
+    if isinstance(act_dim, bool) or not isinstance(act_dim, int) or act_dim < 1:
+        raise ValueError(f"density_supports: act_dim must be a positive int, got {act_dim!r}")
+    if not (math.isfinite(support) and support >= 0.0):
+        raise ValueError(f"density_supports: support must be a finite value >= 0, got {support!r}")
+    if support == 0.0:
+        return np.ones(len(d), dtype=bool)
+    out: np.ndarray = d >= math.log(support) - act_dim * math.log(2.0)
     return out
 
 
@@ -112,15 +143,26 @@ class GraphBehaviourPolicy:
         self.action_embedding = graph.action_embedding if action_embedding is None else action_embedding
         self.config = config
         self._probabilities: Callable[[np.ndarray], np.ndarray] | None = None
+        self._log_density: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
         self._action_offset = 0
-        if graph.config.policy_support > 0:
+        if graph.config.policy_support > 0 and self.action_embedding is not None:
+            # Box actions: the learned policy's density of the graph's action against a uniform choice's.
+            log_density = getattr(fallback_policy, "action_log_density", None)
+            if not callable(log_density):
+                raise ValueError(
+                    "GraphConfig.policy_support > 0 with Box actions needs a fallback policy with "
+                    "action_log_density(observations, actions) -> (B,) (e.g. LearnerBase.as_policy()), got "
+                    f"{type(fallback_policy).__name__}"
+                )
+            self._log_density = log_density
+        elif graph.config.policy_support > 0:
             # GraphConfig.policy_support asks the learned policy for π(a|s): discrete actions and a policy that says.
             probabilities = getattr(fallback_policy, "action_probabilities", None)
-            if self.action_embedding is not None or not callable(probabilities):
+            if not callable(probabilities):
                 raise ValueError(
-                    "GraphConfig.policy_support > 0 needs discrete actions and a fallback policy with "
+                    "GraphConfig.policy_support > 0 needs a fallback policy with "
                     "action_probabilities(observations) -> (B, n_actions) (e.g. LearnerBase.as_policy()), got "
-                    f"{type(fallback_policy).__name__}" + (" with an action embedding" if self.action_embedding else "")
+                    f"{type(fallback_policy).__name__}"
                 )
             self._probabilities = probabilities
             self._action_offset = int(getattr(fallback_policy, "action_offset", 0))
@@ -236,6 +278,20 @@ class GraphBehaviourPolicy:
             vetoed = rows[~supported]
             found[vetoed] = False
             greedy[vetoed] = 0
+            self._n_vetoed_steps += len(vetoed)
+        if (
+            self._log_density is not None
+            and self.action_embedding is not None
+            and found.any()
+            and self.graph.rule_applies(self.graph.config.policy_support_when)
+        ):
+            # The same veto for Box actions: the graph's decoded action against the policy's density there.
+            rows = np.flatnonzero(found)
+            proposed = self.action_embedding.decode(greedy[rows])
+            log_density = np.asarray(self._log_density(obs[rows], proposed))
+            supported = density_supports(log_density, proposed.shape[1], self.graph.config.policy_support)
+            vetoed = rows[~supported]
+            found[vetoed] = False
             self._n_vetoed_steps += len(vetoed)
         if self.graph.config.untried_value is not None and found.any():
             # Steps on which the graph chose an action it had never recorded there (GraphConfig.untried_value).

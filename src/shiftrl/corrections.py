@@ -17,6 +17,8 @@ no source transition at all. This module holds the bounded alternatives, each on
 * :func:`pair_support_mask` and :func:`support_gated_delta` — eq. 3's Δr only where the target data can identify
   it: on source transitions whose pair (φ(s), a) the target data also hold, 0 elsewhere (method
   ``ours-supported-dr``; why below).
+* :func:`dynamics_ratio_weights` — H2O's weights of the source Bellman errors: the dynamics ratio
+  p_target(s'|s,a)/p_source(s'|s,a) = exp(Δr), clipped (Niu et al., NeurIPS 2022; method ``h2o``).
 * :func:`relative_eta` — η for the graph that never keeps *fewer* than the top ξ_g of the source transitions
   by q_SAS: ``min(η, quantile_{1−ξ_g}(q_SAS on source))``.
 
@@ -53,6 +55,7 @@ __all__ = [
     "CorrectionConfig",
     "clipped_delta_reward",
     "correct_delta_reward",
+    "dynamics_ratio_weights",
     "pair_support_mask",
     "relative_eta",
     "source_filter_mask",
@@ -107,6 +110,29 @@ def _check_kept(mask: np.ndarray, what: str) -> np.ndarray:
     if not mask.any():
         raise ValueError(f"{what} keeps no source transition; the learner would get no source data")
     return mask
+
+
+# ------------------------------------------------------------------------------------------ critic weights
+def dynamics_ratio_weights(delta: np.ndarray, low: float, high: float) -> np.ndarray:
+    """H2O's dynamics-aware weights ω = clip(exp(Δr), low, high) of the source transitions' Bellman errors.
+
+    Δr of eq. 3/14 is log p_target(s'|s,a) − log p_source(s'|s,a), so exp(Δr) is H2O's dynamics ratio
+    (Niu et al., NeurIPS 2022, eq. 5; estimated, as there, by the two domain classifiers). A transition the
+    target's dynamics make unlikely then barely trains the critic, instead of being relabelled with a penalty.
+
+    Args:
+        delta: (N,) Δr per source transition.
+        low, high: the clip, 0 < low <= high (H2O's code: [1e-5, 1]: a source transition never counts more than a
+            target one).
+
+    Returns float64 (N,) weights in [low, high]. Computed as exp(clip(Δr, log low, log high)), which never
+    overflows.
+    """
+    d = _scores("delta", delta)
+    if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low <= high):
+        raise ValueError(f"dynamics_ratio_weights: expected a clip 0 < low <= high, got ({low!r}, {high!r})")
+    out: np.ndarray = np.exp(np.clip(d, math.log(low), math.log(high)))
+    return out
 
 
 # ----------------------------------------------------------------------------------------- source filters

@@ -21,6 +21,7 @@ from shiftrl.corrections import (
     DELTA_SUPPORTS,
     CorrectionConfig,
     correct_delta_reward,
+    dynamics_ratio_weights,
     pair_support_mask,
     source_filter_mask,
     support_gated_delta,
@@ -38,9 +39,11 @@ from shiftrl.graph import (
     make_embedding,
 )
 from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
+from shiftrl.learners.common import CRITIC_WEIGHT
 
 __all__ = [
     "DEFER_EVIDENCE",
+    "H2O_CLIP",
     "METHODS",
     "SUPPORT",
     "MethodSpec",
@@ -79,6 +82,10 @@ class MethodSpec:
     printed) or ``target-pairs`` (only on source transitions whose pair (φ(s), a) the target data hold, with φ of
     this method's graph config; :func:`shiftrl.corrections.support_gated_delta`)."""
 
+    critic_weights: bool = False
+    """Weigh the source transitions' Bellman errors by H2O's clipped dynamics ratio exp(Δr) (:data:`H2O_CLIP`;
+    :func:`shiftrl.corrections.dynamics_ratio_weights`) instead of relabelling their rewards."""
+
     def __post_init__(self) -> None:
         if self.delta_support not in DELTA_SUPPORTS:
             raise ValueError(
@@ -92,7 +99,12 @@ class MethodSpec:
 
     @property
     def needs_classifier(self) -> bool:
-        return self.reward_mod or self.correction is not None or (self.collector == "graph" and self.graph_filter)
+        return (
+            self.reward_mod
+            or self.critic_weights
+            or self.correction is not None
+            or (self.collector == "graph" and self.graph_filter)
+        )
 
     def correction_config(self, base: CorrectionConfig) -> CorrectionConfig | None:
         """This method's correction config (``base`` with its overrides), or None for the paper's methods."""
@@ -108,6 +120,11 @@ DEFER_EVIDENCE = 5
 at least 5 transitions. Chosen on the quick highway preset (seed 0's collection: greedy pairs with fewer crashed
 3–5 times as often per step as the rest) and checked on the gridworld paper layout (docs/results_highway.md,
 Session 6); a count, so the same value serves both experiments."""
+
+
+H2O_CLIP = (1e-5, 1.0)
+"""[low, high] of ``h2o``'s dynamics-ratio weights: the clip of H2O's authors' code (``clip_dynamics_ratio_min``
+/ ``_max``). High = 1: a source transition never weighs more than a target one."""
 
 
 SUPPORT = 1.0
@@ -159,6 +176,10 @@ METHODS: dict[str, MethodSpec] = {
         True, True, reward_mod=True, collector="graph", correction=(("graph_eta", "absolute"),)
     ),
     "darc-filtered": MethodSpec(True, True, reward_mod=True, collector="policy", correction=()),
+    # H2O (Niu et al., NeurIPS 2022): the classifiers' dynamics ratio weighs the source Bellman errors (H2O_CLIP);
+    # raw source rewards, collection by the learned policy. Without H2O's CQL-style value penalty: every method here
+    # shares one learner (AWAC), so the comparison isolates how each uses the classifiers' evidence.
+    "h2o": MethodSpec(True, True, reward_mod=False, collector="policy", critic_weights=True),
     # The graph defers to the learned policy where its greedy pair rests on too few transitions (GraphConfig.min_evidence).
     "ours-filtered-defer": MethodSpec(
         True, True, reward_mod=True, collector="graph", correction=(), graph=(("min_evidence", DEFER_EVIDENCE),)
@@ -210,7 +231,7 @@ class TransferConfig:
     ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus, ours-filtered,
     ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
     ours-filtered-absolute-eta, darc-filtered, ours-filtered-defer, ours-filtered-defer-stochastic,
-    ours-filtered-supported, ours-supported-dr, darc-supported-dr."""
+    ours-filtered-supported, ours-supported-dr, darc-supported-dr, h2o."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000
@@ -440,11 +461,18 @@ def _training_data(
             info = {"relabel_supported": float(supported.mean())}
         elif spec.reward_mod and classifier is not None:
             source = relabel_source(source, classifier)
+        if spec.critic_weights and classifier is not None:
+            delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
+            weights = dynamics_ratio_weights(delta, *H2O_CLIP)
+            source = source.with_infos(**{CRITIC_WEIGHT: weights.astype(np.float32)})
+            info = {"critic_weight_mean": float(weights.mean()), "critic_weight_min": float(weights.min())}
         parts.append(source)
     if spec.use_target:
         if spec.use_source and target_ratio is not None:
             n = max(len(target), round(target_ratio / (1.0 - target_ratio) * len(source)))
             target = target.subset(np.resize(np.arange(len(target)), n))
+        if spec.critic_weights:  # target transitions count fully (and concat keeps only shared info columns)
+            target = target.with_infos(**{CRITIC_WEIGHT: np.ones(len(target), dtype=np.float32)})
         parts.append(target)
     return TransitionDataset.concat_all(parts), info
 
@@ -468,9 +496,12 @@ def check_policy_support(config: TransferConfig, action_space: gym.spaces.Space[
     graph = spec.graph_config(config.graph)
     if spec.collector != "graph" or graph.policy_support == 0:
         return
+    if isinstance(action_space, gym.spaces.Box):
+        return  # π(a|s) is a density there, compared with a uniform choice's (behaviour.density_supports)
     if not isinstance(action_space, gym.spaces.Discrete):
         raise ValueError(
-            f"GraphConfig.policy_support: needs discrete actions (π(a|s) as a probability), got {action_space}"
+            f"GraphConfig.policy_support: needs Discrete or Box actions (π(a|s) against a uniform choice), "
+            f"got {action_space}"
         )
     n = int(action_space.n)
     if graph.policy_support > n:

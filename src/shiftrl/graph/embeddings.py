@@ -24,6 +24,7 @@ __all__ = [
     "Embedding",
     "IdentityEmbedding",
     "KBinsEmbedding",
+    "ProjectionEmbedding",
     "embedding_from_state_dict",
     "make_action_embedding",
     "make_embedding",
@@ -290,6 +291,79 @@ class KBinsEmbedding:
         self.bin_edges = [e.copy() for e in np.split(flat, np.cumsum(lengths)[:-1])] if len(lengths) else []
 
 
+class ProjectionEmbedding:
+    """φ for many continuous features: K-bins of the first principal components of the standardised observations.
+
+    K-bins of every raw feature gives K^d cells — 10¹⁷ for a 17-dimensional MuJoCo state — so a key essentially
+    never repeats and the transition graph cannot act anywhere. Projecting first on the ``n_components``
+    directions of largest variance (after scaling every feature to unit variance, so that no unit dominates) keeps
+    K^n_components cells in the directions where the data actually vary.
+
+    ``fit`` computes the mean, the scale and the components by an SVD (each component's sign is fixed so that its
+    largest-magnitude loading is positive: an SVD's signs are arbitrary and could differ between LAPACK builds),
+    then fits :class:`KBinsEmbedding` on the projections.
+    """
+
+    def __init__(
+        self, n_components: int = 3, n_bins: int = 10, strategy: BinsStrategy = "quantile", random_state: int = 0
+    ) -> None:
+        if isinstance(n_components, bool) or not isinstance(n_components, int) or n_components < 1:
+            raise ValueError(f"ProjectionEmbedding.n_components: expected an integer >= 1, got {n_components!r}")
+        self.n_components = int(n_components)
+        self.kbins = KBinsEmbedding(n_bins, strategy, None, random_state)
+        self.mean = np.zeros(0)
+        self.scale = np.zeros(0)
+        self.components = np.zeros((0, 0))
+
+    def project(self, observations: np.ndarray) -> np.ndarray:
+        """``(N, n_components)`` coordinates of ``observations`` on the fitted components."""
+        if not len(self.components):
+            raise RuntimeError("ProjectionEmbedding: call fit(observations) before keys()/project()")
+        x = _flat_features("observations", observations)
+        _check_n_features("observations", len(self.mean), x.shape[1])
+        out: np.ndarray = ((x - self.mean) / self.scale) @ self.components.T
+        return out
+
+    def fit(self, observations: np.ndarray) -> ProjectionEmbedding:
+        x = _flat_features("observations", observations).astype(np.float64)
+        if len(x) < 2:
+            raise ValueError(f"ProjectionEmbedding.fit: expected at least 2 observations, got {len(x)}")
+        if not np.isfinite(x).all():
+            raise ValueError("ProjectionEmbedding.fit: observations hold NaN or inf")
+        k = min(self.n_components, x.shape[1])
+        self.mean = x.mean(axis=0)
+        std = x.std(axis=0)
+        self.scale = np.where(std > 0, std, 1.0)  # a constant feature carries no variance to project
+        _, _, vt = np.linalg.svd((x - self.mean) / self.scale, full_matrices=False)
+        comps = vt[:k]
+        signs = np.sign(comps[np.arange(k), np.abs(comps).argmax(axis=1)])
+        self.components = comps * signs[:, None]
+        self.kbins.fit(self.project(x))
+        return self
+
+    def keys(self, observations: np.ndarray) -> np.ndarray:
+        return self.kbins.keys(self.project(observations))
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        state = {f"kbins/{k}": v for k, v in self.kbins.state_dict().items()}
+        state.update(
+            type=np.array("pca"),
+            n_components=np.array(self.n_components),
+            mean=self.mean.copy(),
+            scale=self.scale.copy(),
+            components=self.components.copy(),
+        )
+        return state
+
+    def load_state_dict(self, state: Mapping[str, np.ndarray]) -> None:
+        _expect_type(state, "pca")
+        self.n_components = int(_scalar(state, "n_components"))
+        self.mean = np.asarray(state["mean"], dtype=np.float64).copy()
+        self.scale = np.asarray(state["scale"], dtype=np.float64).copy()
+        self.components = np.asarray(state["components"], dtype=np.float64).reshape(-1, len(self.mean)).copy()
+        self.kbins.load_state_dict({k.split("/", 1)[1]: v for k, v in state.items() if k.startswith("kbins/")})
+
+
 class CallableEmbedding:
     """Any function ``observations (N, ...) -> int keys (N,)`` as an embedding (nothing to fit or save)."""
 
@@ -323,6 +397,8 @@ def embedding_from_state_dict(state: Mapping[str, np.ndarray]) -> Embedding:
         emb = IdentityEmbedding()
     elif kind == "kbins":
         emb = KBinsEmbedding()
+    elif kind == "pca":
+        emb = ProjectionEmbedding()
     elif kind == "callable":
         raise ValueError(
             "state dict: a CallableEmbedding cannot be rebuilt from a state dict; construct it with the same "

@@ -187,7 +187,7 @@ class AWACLearner(LearnerBase):
             next_v = self._bootstrap(expected_value(next_probs, q_next), batch.rewards)
             target = td_target(batch.rewards, batch.terminations, next_v, cfg.gamma)
         q_taken = q_all.gather(2, actions.view(1, b, 1).expand(n, b, 1)).squeeze(2)  # (E, B)
-        critic_losses = ensemble_mse(q_taken, target)  # (E,)
+        critic_losses = ensemble_mse(q_taken, target, batch.weights)  # (E,)
 
         probs, log_probs = softmax_policy(self.actor(batch.observations, tabular=here))
         with torch.no_grad():
@@ -220,7 +220,7 @@ class AWACLearner(LearnerBase):
             next_actions = torch.tanh(mean_n + log_std_n.exp() * noise[0])
             q_next = self.critic_target(torch.cat([next_obs, next_actions], dim=1)).squeeze(2).amin(dim=0)
             target = td_target(batch.rewards, batch.terminations, self._bootstrap(q_next, batch.rewards), cfg.gamma)
-        critic_losses = ensemble_mse(q_data, target)
+        critic_losses = ensemble_mse(q_data, target, batch.weights)
 
         mean, log_std = self.actor(obs)
         log_prob = tanh_gaussian_log_prob(mean, log_std, atanh_clipped(unit_actions))

@@ -27,6 +27,7 @@ from shiftrl._optim import LeanAdam
 from shiftrl.data import TransitionDataset
 
 __all__ = [
+    "CRITIC_WEIGHT",
     "METRICS_WINDOW",
     "ActionSpec",
     "Batch",
@@ -52,6 +53,7 @@ class Batch(NamedTuple):
     ``(B,)`` or ``None`` (carried for completeness: a truncation does *not* stop bootstrapping, so no loss uses it).
     ``observation_index``/``next_observation_index``: int64 ``(B,)`` position of the 1 of each one-hot observation,
     or ``None`` (only a :class:`TensorData` built with ``one_hot_index=True`` from one-hot data carries them).
+    ``weights``: float32 ``(B,)`` weights of the critic's Bellman errors, or ``None`` (all 1; :data:`CRITIC_WEIGHT`).
     """
 
     observations: torch.Tensor
@@ -62,6 +64,12 @@ class Batch(NamedTuple):
     truncations: torch.Tensor | None = None
     observation_index: torch.Tensor | None = None
     next_observation_index: torch.Tensor | None = None
+    weights: torch.Tensor | None = None
+
+
+CRITIC_WEIGHT = "critic_weight"
+"""Info column of a :class:`~shiftrl.data.TransitionDataset` that :class:`TensorData` carries as ``Batch.weights``:
+a per-transition weight of the critic's Bellman error (H2O; absent: every weight 1)."""
 
 
 class TensorData:
@@ -88,6 +96,7 @@ class TensorData:
         "size",
         "terminations",
         "truncations",
+        "weights",
     )
 
     def __init__(
@@ -101,6 +110,7 @@ class TensorData:
         size: int | None = None,
         observation_index: torch.Tensor | None = None,
         next_observation_index: torch.Tensor | None = None,
+        weights: torch.Tensor | None = None,
     ) -> None:
         capacity = len(observations)
         for name, col in (
@@ -111,6 +121,7 @@ class TensorData:
             ("truncations", truncations),
             ("observation_index", observation_index),
             ("next_observation_index", next_observation_index),
+            ("weights", weights),
         ):
             if col is not None and len(col) != capacity:
                 raise ValueError(f"TensorData: {name} has {len(col)} rows, expected {capacity} (as observations)")
@@ -118,6 +129,7 @@ class TensorData:
             raise ValueError("TensorData: observation_index and next_observation_index come together (or neither)")
         self.observation_index = observation_index
         self.next_observation_index = next_observation_index
+        self.weights = weights
         self.observations = observations
         self.actions = actions
         self.rewards = rewards
@@ -137,7 +149,9 @@ class TensorData:
         """
         if len(dataset) == 0:
             raise ValueError("TensorData: the dataset is empty (0 transitions); a learner needs data to fit")
-        obs_index = next_index = None
+        obs_index = next_index = weights = None
+        if CRITIC_WEIGHT in dataset.infos:
+            weights = torch.from_numpy(np.ascontiguousarray(dataset.infos[CRITIC_WEIGHT], dtype=np.float32).copy())
         if one_hot_index:
             from shiftrl.learners.networks import one_hot_index as positions
 
@@ -155,6 +169,7 @@ class TensorData:
             truncations=torch.from_numpy(dataset.truncations.astype(np.float32)),
             observation_index=obs_index,
             next_observation_index=next_index,
+            weights=weights,
         )
 
     def __len__(self) -> int:
@@ -183,6 +198,7 @@ class TensorData:
             next_observation_index=(
                 None if self.next_observation_index is None else self.next_observation_index.index_select(0, indices)
             ),
+            weights=None if self.weights is None else self.weights.index_select(0, indices),
         )
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
@@ -319,6 +335,10 @@ class LearnerPolicy:
     def action_probabilities(self, observations: np.ndarray) -> np.ndarray:
         """π(a|s) ``(B, n_actions)`` with the learner's current weights (:meth:`LearnerBase.action_probabilities`)."""
         return self.learner.action_probabilities(observations)
+
+    def action_log_density(self, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """log π(a|s) ``(B,)`` of continuous actions (:meth:`LearnerBase.action_log_density`)."""
+        return self.learner.action_log_density(observations, actions)
 
     def __repr__(self) -> str:
         return f"LearnerPolicy({type(self.learner).__name__}, deterministic={self.deterministic})"
@@ -604,6 +624,25 @@ class LearnerBase(ABC):
             probs, _ = softmax_policy(self.actor(obs))
         out: np.ndarray = probs.double().numpy()
         return out
+
+    def action_log_density(self, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """log π(a|s) of a continuous policy in the tanh policy's unit box [-1, 1]^D: float64 ``(B,)``.
+
+        ``actions`` are in the environment's units; the density is that of the squashed action u = (a − mid)/half
+        (a uniform choice has log density −D·log 2 there, whatever the Box's bounds). Draws no randomness.
+        Discrete actions have probabilities (:meth:`action_probabilities`) and raise ``ValueError``.
+        """
+        from shiftrl.learners.losses import atanh_clipped, tanh_gaussian_log_prob
+        from shiftrl.learners.networks import TanhGaussianPolicy
+
+        if self.spec.discrete or not isinstance(self.actor, TanhGaussianPolicy):
+            raise ValueError(f"{type(self).__name__}.action_log_density: only defined for continuous actions")
+        obs = self._obs_tensor(observations)
+        act = torch.as_tensor(np.asarray(actions, dtype=np.float32)).reshape(len(obs), self.spec.act_dim)
+        with torch.no_grad():
+            mean, log_std = self.actor(obs.flatten(1))
+            log_prob = tanh_gaussian_log_prob(mean, log_std, atanh_clipped(self._to_unit_actions(act)))
+        return np.asarray(log_prob.numpy(), dtype=np.float64)
 
     def as_policy(self, deterministic: bool = True, rng: np.random.Generator | None = None) -> LearnerPolicy:
         """A policy callable (batch → batch) that always uses this learner's *current* weights."""

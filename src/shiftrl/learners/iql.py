@@ -131,7 +131,7 @@ class IQLLearner(LearnerBase):
         with torch.no_grad():
             next_v = self.value(batch.next_observations).squeeze(1)
             target = td_target(batch.rewards, batch.terminations, next_v, cfg.gamma)
-        critic_losses = ensemble_mse(q_data, target)
+        critic_losses = ensemble_mse(q_data, target, batch.weights)
 
         v = self.value(batch.observations).squeeze(1)
         value_loss = expectile_loss(q_target - v, cfg.expectile)

@@ -124,9 +124,15 @@ def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
     return (weight * diff.square()).mean()
 
 
-def ensemble_mse(q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Per-member mean squared TD error mean_B (Q_e(s, a) − y)²: ``(E, B), (B,) -> (E,)``."""
-    return (q - target.unsqueeze(0)).square().mean(dim=1)
+def ensemble_mse(q: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
+    """Per-member mean squared TD error mean_B w·(Q_e(s, a) − y)²: ``(E, B), (B,)[, (B,)] -> (E,)``.
+
+    ``weights`` (None: every w = 1) weigh each transition's Bellman error, e.g. H2O's dynamics ratio on source
+    transitions (:func:`shiftrl.corrections.dynamics_ratio_weights`)."""
+    err = (q - target.unsqueeze(0)).square()
+    if weights is None:  # the unweighted path as before, so that older records stay byte-identical
+        return err.mean(dim=1)
+    return (err * weights.unsqueeze(0)).mean(dim=1)
 
 
 def atanh_clipped(actions: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:

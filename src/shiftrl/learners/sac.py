@@ -12,6 +12,7 @@ source domain and save all transitions as our source offline data".
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -247,8 +248,14 @@ def train_online(
     config: SACConfig = SACConfig(),
     seed: int = 0,
     progress: bool = False,
+    stop: Callable[[SACLearner, int], bool] | None = None,
+    check_every: int = 0,
 ) -> tuple[SACLearner, TransitionDataset]:
     """Train SAC for ``steps`` environment steps; return the agent and every transition seen.
+
+    ``stop(learner, t)`` (with ``check_every > 0``): called after every ``check_every``-th step t past the random
+    warm-up; True ends training there, and the dataset then holds the ``t`` transitions seen so far (how the
+    MuJoCo experiment stops SAC at a stated return).
 
     The first ``config.learning_starts`` actions are uniformly random; afterwards actions are sampled from the
     current policy and, every ``train_every`` steps, ``gradient_steps`` updates are made on batches drawn from all
@@ -263,6 +270,8 @@ def train_online(
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"train_online: rng must be a numpy.random.Generator, got {type(rng).__name__}")
     steps = int(steps)
+    if stop is not None and (isinstance(check_every, bool) or not isinstance(check_every, int) or check_every <= 0):
+        raise ValueError(f"train_online: check_every must be a positive int when stop is given, got {check_every!r}")
     obs_shape = observation_shape(env.observation_space)
     spec = action_spec(env.action_space)
     learner = SACLearner(env.observation_space, env.action_space, config, seed)
@@ -324,18 +333,26 @@ def train_online(
                 obs = next_obs
             if bar is not None and (t + 1) % 100 == 0:
                 bar.update(task, completed=t + 1)
+            if (
+                stop is not None
+                and t + 1 > config.learning_starts
+                and (t + 1) % check_every == 0
+                and stop(learner, t + 1)
+            ):
+                break
     finally:
         if bar is not None:
             bar.stop()
 
+    n = buf.table.size  # every step, unless ``stop`` ended training early
     dataset = TransitionDataset(
-        observations=buf.observations,
-        actions=buf.actions,
-        rewards=buf.rewards,
-        next_observations=buf.next_observations,
-        terminations=buf.terminations.astype(bool),
-        truncations=buf.truncations.astype(bool),
-        episode_ids=buf.episode_ids,
+        observations=buf.observations[:n],
+        actions=buf.actions[:n],
+        rewards=buf.rewards[:n],
+        next_observations=buf.next_observations[:n],
+        terminations=buf.terminations[:n].astype(bool),
+        truncations=buf.truncations[:n].astype(bool),
+        episode_ids=buf.episode_ids[:n],
         infos={k: np.asarray(v) for k, v in info_rows.items()},
         action_space=env.action_space,
     )
