@@ -1,4 +1,4 @@
-"""The ``shiftrl`` command line: ``gridworld``, ``highway``, ``transfer``, ``evaluate``, ``render``, ``report``, ``config``.
+"""The ``shiftrl`` command line: ``gridworld``, ``highway``, ``mujoco``, ``transfer``, ``evaluate``, ``render``, ``report``, ``config``.
 
 Errors a user can fix (bad values, bad files, bad layouts) print one line and exit with status 2 — no traceback.
 """
@@ -264,6 +264,85 @@ def highway(
             # One TensorBoard run per (method, seed) would mix the budgets; not wired up for this sweep yet.
             raise UserError("--tensorboard: not supported together with --budgets")
         highway_budget.sweep(budgets=_budgets(budgets), **options)
+
+    _run_guarded(go)
+
+
+@app.command()
+def mujoco(
+    env: Annotated[
+        str, typer.Option("--env", help="Gymnasium MuJoCo id: HalfCheetah-v5, Hopper-v5, Walker2d-v5, Ant-v5.")
+    ] = "HalfCheetah-v5",
+    shift: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--shift",
+            help="The target's dynamics shift, KEY=VALUE (repeatable): gravity=K (gravity × K), friction=K (every "
+            "geom's friction × K, the floor's too), joint_range:JOINT=K (a broken joint: JOINT's range × K about "
+            "its reference pose), geom_size:GEOM=K (GEOM's size × K; mass follows). E.g. --shift gravity=0.5 or "
+            "--shift joint_range:foot_joint=0.2. Without --shift, the target is the source.",
+        ),
+    ] = None,
+    methods: MethodsOpt = "source,target,darc,ours",
+    seeds: SeedsOpt = "0,1,2,3,4",
+    preset: Annotated[
+        str, typer.Option(help="Budget preset: paper (the benchmark), quick (development, minutes a run), smoke.")
+    ] = "quick",
+    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/mujoco"),
+    dataset: Annotated[
+        str | None, typer.Option(help="Source dataset: medium (default) or medium-replay (D4RL's names).")
+    ] = None,
+    budgets: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated initial target budgets (random target transitions), e.g. 2000,5000,20000,95000: "
+            "run every method at each and plot the final return against the total target interactions "
+            "(OUT/budget.png)."
+        ),
+    ] = None,
+    backend: BackendOpt = "local",
+    address: AddressOpt = None,
+    workers: WorkersOpt = None,
+    set_: SetOpt = None,
+    config: ConfigOpt = None,
+    quiet: QuietOpt = False,
+    tensorboard: TensorboardOpt = None,
+) -> None:
+    """Continuous control under a dynamics shift: a Gymnasium MuJoCo task (source) and the same task shifted (target).
+
+    The source data are D4RL-style, made here: SAC trained in the source to 1/3 of D4RL's expert return, then its
+    stochastic policy's transitions (medium) or SAC's replay buffer (medium-replay); cached on disk by content id.
+    Returns are reported raw and D4RL-normalised; falls (unhealthy terminations while collecting) are the
+    collisions. Writes OUT/results.json, OUT/table.md and OUT/curves.png(+.csv); with --budgets, OUT/budget.png.
+    """
+
+    def go() -> None:
+        from shiftrl.envs.mujoco import check_mujoco_id, parse_shifts
+        from shiftrl.experiments import mujoco as mj
+
+        check_mujoco_id(env)
+        target_shift = parse_shifts(shift or [])
+        if dataset is not None and dataset not in ("medium", "medium-replay"):
+            raise UserError(f"--dataset: expected medium or medium-replay, got {dataset!r}")
+        options = _sweep_options(
+            preset, methods, seeds, out, backend, address, workers, set_, config, quiet, tensorboard
+        )
+        if preset not in mj.PRESETS:
+            raise UserError(f"--preset: unknown preset {preset!r} (valid: {', '.join(mj.PRESETS)})")
+        from dataclasses import replace
+
+        changes: dict[str, Any] = {"env_id": env, "shift": target_shift}
+        if dataset is not None:
+            changes["dataset"] = dataset
+        base = replace(mj.PRESETS[preset], **changes)
+        if budgets is None:
+            mj.sweep(base=base, **options)
+            return
+        from shiftrl.experiments import mujoco_budget
+
+        if options.pop("tensorboard") is not None:
+            raise UserError("--tensorboard: not supported together with --budgets")
+        mujoco_budget.sweep(budgets=_budgets(budgets), base=base, **options)
 
     _run_guarded(go)
 

@@ -42,6 +42,8 @@ _EXPERIMENTS: dict[str, str] = {
     "highway": "shiftrl.experiments.highway",
     "highway-budget": "shiftrl.experiments.highway_budget",
     "transfer": "shiftrl.experiments.custom",
+    "mujoco": "shiftrl.experiments.mujoco",
+    "mujoco-budget": "shiftrl.experiments.mujoco_budget",
 }
 
 
