@@ -4,8 +4,12 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.shiftrl-installed
+# bench/learners_d3rlpy.py runs beside d3rlpy 2.8.1, which pins gymnasium==1.0.0 (the project needs >= 1.1): it gets
+# its own venv so that the project's packages stay as they are.
+D3RLPY_VENV ?= .venv-d3rlpy
+D3RLPY_STAMP := $(D3RLPY_VENV)/.d3rlpy-installed
 
-.PHONY: setup demo test lint typecheck unit bench clean
+.PHONY: setup demo test lint typecheck unit bench bench-d3rlpy clean
 
 # torch==2.13.0 goes in first and alone: on this machine that is the CPU wheel on local disk; letting another
 # package pull an unpinned torch would download a multi-GB CUDA build.
@@ -34,7 +38,20 @@ unit: setup
 test: lint typecheck unit
 
 bench: setup
-	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	for b in $(filter-out bench/learners_d3rlpy.py,$(wildcard bench/*.py)); do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# torch==2.13.0 first and alone, then again beside d3rlpy so pip keeps it; the project without its dependencies (the
+# learners need only numpy, torch and gymnasium, which d3rlpy brings).
+$(D3RLPY_STAMP): pyproject.toml
+	@test -x $(D3RLPY_VENV)/bin/python || $(PYTHON) -m venv $(D3RLPY_VENV)
+	$(D3RLPY_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(D3RLPY_VENV)/bin/python -m pip install --quiet torch==2.13.0
+	$(D3RLPY_VENV)/bin/python -m pip install --quiet torch==2.13.0 d3rlpy==2.8.1
+	$(D3RLPY_VENV)/bin/python -m pip install --quiet --no-deps -e .
+	@touch $(D3RLPY_STAMP)
+
+bench-d3rlpy: $(D3RLPY_STAMP)
+	$(D3RLPY_VENV)/bin/python bench/learners_d3rlpy.py
 
 clean:
-	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache
+	rm -rf $(VENV) $(D3RLPY_VENV) .mypy_cache .ruff_cache .pytest_cache
