@@ -5,14 +5,14 @@ generator, batch 256, 2×256 ReLU networks for the actor, both critics and (IQL)
 Adam at 3e-4 everywhere, γ = 0.99, τ = 0.005; AWAC λ = 1 (d3rlpy's default; it changes no work), IQL expectile 0.7,
 β = 3, weights capped at 100. One torch thread for both libraries.
 
-What is timed: blocks of ``--updates`` updates, including drawing each batch from the 100k rows with one vectorised
-index draw — ours through ``fit`` (``TensorData.sample``), d3rlpy's through ``algo.update`` on a
+What is timed: blocks of ``--updates`` updates, each with its metrics and with drawing its batch from the 100k rows
+by one vectorised index draw — ours through ``fit`` (``TensorData.sample``), d3rlpy's through ``algo.update`` on a
 ``TransitionMiniBatch`` gathered from the same arrays by numpy fancy indexing. The blocks are interleaved (AWAC
 ours, AWAC d3rlpy, IQL ours, IQL d3rlpy; who goes first alternates every round) so that other load on the machine
 falls on both alike; the figures are the medians over ``--rounds`` rounds, the ratio the median of the rounds'
 paired ratios. d3rlpy's own ``fit`` samples differently — ``ReplayBuffer.sample_transition_batch`` builds the
-batch from 256 Python ``Transition`` objects — and that cost (timed once, printed) is *not* in its figure: the
-comparison gives d3rlpy the cheaper sampling.
+batch from 256 Python ``Transition`` objects — and that cost (timed once, printed, with the rate it would give) is
+*not* in its figure: the comparison gives d3rlpy the cheaper sampling.
 
 The work is not the same. FLOPs are counted with ``torch.utils.flop_counter`` over one update (matrix products
 only: elementwise ops and the Adam steps are a few percent and not counted). Per update, in network passes over
@@ -255,10 +255,16 @@ def main() -> None:
             f"the work); achieved GFLOP/s: ours {f_ours * m_ours:.1f}, d3rlpy {f_theirs * m_theirs:.1f}"
         )
         figures |= {f"{name}_ours_ups": m_ours, f"{name}_d3rlpy_ups": m_theirs, f"{name}_ratio": ratio}
+    sampling_ms = native_sampling_ms(arrays)
     print(
-        f"d3rlpy's own fit sampler (ReplayBuffer.sample_transition_batch) takes {native_sampling_ms(arrays):.1f} ms "
-        f"per batch of {BATCH}, not included above"
+        f"d3rlpy's own fit sampler (ReplayBuffer.sample_transition_batch): {sampling_ms:.1f} ms per batch, not above;"
     )
+    for name in names:
+        native = 1.0 / (1.0 / figures[f"{name}_d3rlpy_ups"] + sampling_ms / 1000.0)
+        print(
+            f"  with it, d3rlpy's fit would run {name} at about {native:.1f}/s "
+            f"(ours {figures[f'{name}_ours_ups'] / native:.2f}x that; an estimate, not measured side by side)"
+        )
     if max(load_before[0], load_after[0]) > 1.5:
         print("note: other processes held the cores; interleaving shares the disturbance, the ratio is the figure")
     figures |= {f"{name}_{who}_gflop": flops[name, who] for name in names for who in ("ours", "d3rlpy")}
