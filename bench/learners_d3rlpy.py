@@ -10,9 +10,11 @@ by one vectorised index draw — ours through ``fit`` (``TensorData.sample``), d
 ``TransitionMiniBatch`` gathered from the same arrays by numpy fancy indexing. The blocks are interleaved (AWAC
 ours, AWAC d3rlpy, IQL ours, IQL d3rlpy; who goes first alternates every round) so that other load on the machine
 falls on both alike; the figures are the medians over ``--rounds`` rounds, the ratio the median of the rounds'
-paired ratios. d3rlpy's own ``fit`` samples differently — ``ReplayBuffer.sample_transition_batch`` builds the
-batch from 256 Python ``Transition`` objects — and that cost (timed once, printed, with the rate it would give) is
-*not* in its figure: the comparison gives d3rlpy the cheaper sampling.
+paired ratios. Per second of the process's CPU time as well (``cpu_ratio``): on a loaded machine the wall clock
+counts the time other processes hold the core, CPU time does not (shared caches and memory still slow both).
+d3rlpy's own ``fit`` samples differently — ``ReplayBuffer.sample_transition_batch`` builds the batch from 256 Python
+``Transition`` objects — and that cost (timed once, printed, with the rate it would give) is *not* in its figure:
+the comparison gives d3rlpy the cheaper sampling.
 
 The work is not the same. FLOPs are counted with ``torch.utils.flop_counter`` over one update (matrix products
 only: elementwise ops and the Adam steps are a few percent and not counted). Per update, in network passes over
@@ -33,8 +35,8 @@ Ours also evaluates both critics as one batched ensemble (``baddbmm``), d3rlpy a
 Run:  make bench-d3rlpy   (or .venv-d3rlpy/bin/python bench/learners_d3rlpy.py [--updates 50] [--rounds 15])
 d3rlpy pins gymnasium==1.0.0, so it lives in its own venv (``.venv-d3rlpy``, made by that target); ``make bench``
 skips this script. Machine of the first figures: 2-core AMD EPYC (Zen 3, AVX2) VM, torch 2.13.0+cpu, one thread.
-The last line is ``awac_ours_ups=… awac_d3rlpy_ups=… awac_ratio=… iql_ours_ups=… iql_d3rlpy_ups=… iql_ratio=…
-awac_ours_gflop=… awac_d3rlpy_gflop=… iql_ours_gflop=… iql_d3rlpy_gflop=…``.
+The last line is ``awac_ours_ups=… awac_d3rlpy_ups=… awac_ratio=… awac_cpu_ratio=… iql_ours_ups=… iql_d3rlpy_ups=…
+iql_ratio=… iql_cpu_ratio=… awac_ours_gflop=… awac_d3rlpy_gflop=… iql_ours_gflop=… iql_d3rlpy_gflop=…``.
 """
 
 from __future__ import annotations
@@ -182,10 +184,11 @@ def gflop(update: Callable[[], object]) -> float:
     return counter.get_total_flops() / 1e9
 
 
-def timed(block: Callable[[int], object], updates: int) -> float:
-    start = time.perf_counter()
+def timed(block: Callable[[int], object], updates: int) -> tuple[float, float]:
+    """Updates per second of wall-clock time and per second of this process's CPU time."""
+    start, cpu_start = time.perf_counter(), time.process_time()
     block(updates)
-    return updates / (time.perf_counter() - start)
+    return updates / (time.perf_counter() - start), updates / (time.process_time() - cpu_start)
 
 
 def main() -> None:
@@ -230,11 +233,14 @@ def main() -> None:
     )
     print(f"load average before timing: {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f}")
     ups: dict[tuple[str, str], list[float]] = {key: [] for key in blocks}
+    cpu_ups: dict[tuple[str, str], list[float]] = {key: [] for key in blocks}
     for r in range(args.rounds):
         for name in names:
             order = ("ours", "d3rlpy") if r % 2 == 0 else ("d3rlpy", "ours")
             for who in order:
-                ups[name, who].append(timed(blocks[name, who], args.updates))
+                wall, cpu = timed(blocks[name, who], args.updates)
+                ups[name, who].append(wall)
+                cpu_ups[name, who].append(cpu)
     load_after = os.getloadavg()
     print(f"load average after timing:  {load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f}")
 
@@ -249,12 +255,18 @@ def main() -> None:
             f"d3rlpy {m_theirs:6.1f}/s (min {min(other):.1f}, max {max(other):.1f})   "
             f"ratio {ratio:.2f}x (of medians {m_ours / m_theirs:.2f}x; goal {GOAL:.1f}x: {status})"
         )
+        c_ours, c_theirs = statistics.median(cpu_ups[name, "ours"]), statistics.median(cpu_ups[name, "d3rlpy"])
+        print(
+            f"       per second of CPU time (other load takes the core, not CPU time): ours {c_ours:.1f}, "
+            f"d3rlpy {c_theirs:.1f}, ratio {c_ours / c_theirs:.2f}x"
+        )
         f_ours, f_theirs = flops[name, "ours"], flops[name, "d3rlpy"]
         print(
             f"       GFLOP per update: ours {f_ours:.3f}, d3rlpy {f_theirs:.3f} (d3rlpy does {f_theirs / f_ours:.2f}x "
             f"the work); achieved GFLOP/s: ours {f_ours * m_ours:.1f}, d3rlpy {f_theirs * m_theirs:.1f}"
         )
         figures |= {f"{name}_ours_ups": m_ours, f"{name}_d3rlpy_ups": m_theirs, f"{name}_ratio": ratio}
+        figures[f"{name}_cpu_ratio"] = c_ours / c_theirs
     sampling_ms = native_sampling_ms(arrays)
     print(
         f"d3rlpy's own fit sampler (ReplayBuffer.sample_transition_batch): {sampling_ms:.1f} ms per batch, not above;"
