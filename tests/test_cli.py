@@ -203,10 +203,11 @@ def test_rerun_checks_a_record_byte_for_byte(tmp_path: Path) -> None:
     code, stdout, err = invoke("rerun", str(run_file))
     assert code == 0 and "identical record" in stdout, err
     payload = json.loads(run_file.read_text())
-    payload["record"]["final_score"] += 1.0  # a tampered (or stale) record is caught
+    score = payload["record"]["final_score"]
+    payload["record"]["final_score"] = score + 1.0  # a tampered (or stale) record is caught
     run_file.write_text(json.dumps(payload))
     code, _, err = invoke("rerun", str(run_file))
-    assert code == 1 and "first differing key: 'final_score'" in err
+    assert code == 1 and f"  final_score: stored {json.dumps(score + 1.0)}, fresh {json.dumps(score)}\n" in err, err
     code, _, err = invoke("rerun", str(tmp_path / "missing.json"))
     assert code == 2 and err.strip().endswith("no such run file")
 
@@ -221,4 +222,94 @@ def test_record_mismatch_allows_added_metrics_only() -> None:
     changed = {**grown, "iterations": [{"eval_return": 1.0}, {"eval_return": 2.5}]}
     assert record_mismatch(stored, changed)[0] == "iterations.1.eval_return"
     assert record_mismatch(stored, {"iterations": stored["iterations"]})[0] == "final_score"
-    assert record_mismatch(stored, {**stored, "iterations": stored["iterations"][:1]})[0] == "iterations"
+    assert record_mismatch(stored, {**stored, "iterations": stored["iterations"][:1]})[0] == "iterations.1"
+
+
+def test_record_differences_lists_every_field_with_both_values() -> None:
+    from shiftrl.experiments.sweeps import ABSENT, Difference, record_differences, record_scores
+
+    stored = {
+        "final_score": 8.3,
+        "collisions": 3,
+        "seed": 1,
+        "iterations": [{"eval_return": -50.0, "collisions": 0}, {"eval_return": 8.3, "collisions": 3}, {"k": 2}],
+    }
+    fresh = {
+        "final_score": 7.5,
+        "collisions": 3.0,  # the same number, not the same bytes in the run file
+        "added": True,
+        "iterations": [{"eval_return": -50.0, "collisions": 0, "x": 1}, {"eval_return": 7.5, "collisions": 4}],
+    }
+    assert record_differences(stored, fresh) == (
+        [
+            Difference("final_score", 8.3, 7.5),
+            Difference("collisions", 3, 3.0),
+            Difference("seed", 1, ABSENT),
+            Difference("iterations.1.eval_return", 8.3, 7.5),
+            Difference("iterations.1.collisions", 3, 4),
+            Difference("iterations.2", {"k": 2}, ABSENT),
+        ],
+        ["added", "iterations.*.x"],
+    )
+    assert record_differences(fresh, stored)[0][-1] == Difference("iterations.2", ABSENT, {"k": 2})
+    assert record_differences(stored, stored) == ([], [])
+    assert record_differences({"a": [1]}, {"a": {"0": 1}}) == ([Difference("a", [1], {"0": 1})], [])
+    assert record_scores(stored) == {"final_score": 8.3, "eval_return": [-50.0, 8.3, None]}
+    assert record_scores({"final_score": 1.0}) == {"final_score": 1.0, "eval_return": None}
+
+
+def _rerun_output(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, stored: dict[str, object], fresh: dict[str, object]
+) -> tuple[int, str, str]:
+    from shiftrl.experiments import sweeps
+
+    monkeypatch.setattr(sweeps, "rerun", lambda run_file: (stored, fresh))
+    run_file = tmp_path / "ours-s0-abc.json"
+    run_file.write_text("{}")
+    return invoke("rerun", str(run_file))
+
+
+def test_rerun_lists_each_differing_field_and_whether_the_scores_agree(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rows = [{"eval_return": -50.0, "collisions": 0}, {"eval_return": 8.3, "collisions": 3}]
+    stored = {"final_score": 8.3, "collisions": 3, "worst_collisions_per_1k_steps": 12.5, "iterations": rows}
+    fresh = {
+        "final_score": 8.3,
+        "collisions": 4,
+        "worst_collisions_per_1k_steps": 13.0,
+        "iterations": [rows[0], {"eval_return": 8.3, "collisions": 4, "graph_vetoed_steps": 2}],
+    }
+    code, out, err = _rerun_output(tmp_path, monkeypatch, stored, fresh)
+    assert (code, out) == (1, "")
+    assert err == (
+        "ours-s0-abc.json: records differ in 3 field(s):\n"
+        "  collisions: stored 3, fresh 4\n"
+        "  worst_collisions_per_1k_steps: stored 12.5, fresh 13.0\n"
+        "  iterations.1.collisions: stored 3, fresh 4\n"
+        "  (today's record also adds iterations.*.graph_vetoed_steps)\n"
+        "scores agree: final_score 8.3; eval_return [-50.0, 8.3]\n"
+    )
+
+    fresh = {**stored, "final_score": 7.5, "iterations": [rows[0], {"eval_return": 7.5, "collisions": 3}]}
+    code, out, err = _rerun_output(tmp_path, monkeypatch, stored, fresh)
+    assert (code, out) == (1, "")
+    assert err == (
+        "ours-s0-abc.json: records differ in 2 field(s):\n"
+        "  final_score: stored 8.3, fresh 7.5\n"
+        "  iterations.1.eval_return: stored 8.3, fresh 7.5\n"
+        "scores differ: final_score stored 8.3, fresh 7.5; eval_return stored [-50.0, 8.3], fresh [-50.0, 7.5]\n"
+    )
+
+    code, out, err = _rerun_output(tmp_path, monkeypatch, stored, {**stored, "iterations": rows[:1]})
+    assert code == 1
+    assert err.splitlines()[1:] == [
+        '  iterations.1: stored {"collisions": 3, "eval_return": 8.3}, fresh (absent)',
+        "scores differ: final_score stored 8.3, fresh 8.3; eval_return stored [-50.0, 8.3], fresh [-50.0]",
+    ]
+
+    code, out, err = _rerun_output(tmp_path, monkeypatch, stored, {**stored, "new": 1})
+    assert (code, err) == (0, "")
+    assert out == "ours-s0-abc.json: every stored value reproduced exactly (final_score=8.3); today's record adds new\n"
+    code, out, _ = _rerun_output(tmp_path, monkeypatch, stored, dict(stored))
+    assert (code, out) == (0, "ours-s0-abc.json: identical record (final_score=8.3)\n")

@@ -511,33 +511,50 @@ def rerun(
     """Run one (method, seed) of a sweep again from its run file and check the record is byte-identical.
 
     The config and seed come from the file itself (not from today's presets), so the records committed under
-    docs/runs/ stay checkable. Exit status 0: identical; 1: the records differ (the first differing key is named).
+    docs/runs/ stay checkable. Exit status 0: identical; 1: the records differ (every differing field is listed
+    with its stored and fresh values, and whether the scores — final_score, each iteration's eval_return — agree).
     """
 
     def go() -> None:
         if not run_file.is_file():
             raise UserError(f"{run_file}: no such run file")
-        import json
-
+        from shiftrl.experiments.sweeps import record_differences, record_scores
         from shiftrl.experiments.sweeps import rerun as rerun_one
 
         stored, fresh = rerun_one(run_file)
         if json.dumps(stored, sort_keys=True) == json.dumps(fresh, sort_keys=True):
             typer.echo(f"{run_file.name}: identical record (final_score={fresh.get('final_score')})")
             return
-        from shiftrl.experiments.sweeps import record_mismatch
-
-        where, added = record_mismatch(stored, fresh)
-        if where is None:  # today's code records more metrics; every stored value is reproduced exactly
+        differences, added = record_differences(stored, fresh)
+        if not differences:  # today's code records more metrics; every stored value is reproduced exactly
             typer.echo(
                 f"{run_file.name}: every stored value reproduced exactly (final_score={fresh.get('final_score')}); "
                 f"today's record adds {', '.join(added)}"
             )
             return
-        typer.echo(f"{run_file.name}: records differ (first differing key: {where!r})", err=True)
+        typer.echo(f"{run_file.name}: records differ in {len(differences)} field(s):", err=True)
+        for d in differences:
+            typer.echo(f"  {d.path}: stored {_json_text(d.stored)}, fresh {_json_text(d.fresh)}", err=True)
+        if added:
+            typer.echo(f"  (today's record also adds {', '.join(added)})", err=True)
+        stored_scores, fresh_scores = record_scores(stored), record_scores(fresh)
+        scores = {key: (_json_text(stored_scores[key]), _json_text(fresh_scores[key])) for key in stored_scores}
+        if all(a == b for a, b in scores.values()):
+            shown = "; ".join(f"{key} {a}" for key, (a, _) in scores.items())
+            typer.echo(f"scores agree: {shown}", err=True)
+        else:
+            shown = "; ".join(f"{key} stored {a}, fresh {b}" for key, (a, b) in scores.items())
+            typer.echo(f"scores differ: {shown}", err=True)
         raise typer.Exit(1)
 
     _run_guarded(go)
+
+
+def _json_text(value: Any) -> str:
+    from shiftrl.experiments.sweeps import ABSENT
+
+    # The values as the run file spells them, so that 1 and 1.0 (which differ byte for byte) look different.
+    return "(absent)" if value is ABSENT else json.dumps(value, sort_keys=True)
 
 
 @app.command("config")

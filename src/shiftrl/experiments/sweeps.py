@@ -12,10 +12,14 @@ from shiftrl.config import resolve, to_dict
 from shiftrl.experiments.runner import RunSpec, run_sweep
 
 __all__ = [
+    "ABSENT",
+    "Difference",
     "Experiment",
     "presets_of",
     "rebuild_report",
+    "record_differences",
     "record_mismatch",
+    "record_scores",
     "register_experiment",
     "rerun",
     "run_experiment",
@@ -186,31 +190,74 @@ def rerun(run_file: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     return dict(payload["record"]), dict(result["record"])
 
 
-def record_mismatch(stored: Any, fresh: Any, path: str = "") -> tuple[str | None, list[str]]:
-    """Compare a stored record with a fresh one: ``(first differing key path or None, keys only the fresh has)``.
+class _Absent:
+    """The value of a key or list entry that one of two compared records does not have."""
 
-    Every value of ``stored`` must be equal in ``fresh`` (recursively, lists element by element); keys that only
-    ``fresh`` has — metrics added to the record since the stored one was written — are listed, not a mismatch.
+    def __repr__(self) -> str:
+        return "(absent)"
+
+
+ABSENT: Any = _Absent()
+"""``Difference.stored`` / ``.fresh`` where that record has no value at the path."""
+
+
+@dataclass(frozen=True)
+class Difference:
+    """One field in which a fresh record differs from the stored one."""
+
+    path: str
+    """Key path, list indices included: ``final_score``, ``iterations.3.collisions``."""
+    stored: Any
+    """The stored value (:data:`ABSENT` if the stored record has none there)."""
+    fresh: Any
+    """The fresh value (:data:`ABSENT` if the fresh record has none there)."""
+
+
+def record_differences(stored: Any, fresh: Any) -> tuple[list[Difference], list[str]]:
+    """Compare a stored record with a fresh one: ``(every differing field, keys only the fresh has)``.
+
+    Every value of ``stored`` must be equal in ``fresh`` (recursively, lists element by element, values as their
+    JSON text, so 1 and 1.0 differ as they would in the file); keys that only ``fresh`` has — metrics added to
+    the record since the stored one was written — are listed (list indices as ``*``), not differences. List
+    entries beyond the shorter list are differences with :data:`ABSENT` on the side that lacks them.
     """
+    differences: list[Difference] = []
+    added: set[str] = set()
+    _compare(stored, fresh, "", differences, added)
+    return differences, sorted(added)
+
+
+def _compare(stored: Any, fresh: Any, path: str, differences: list[Difference], added: set[str]) -> None:
     if isinstance(stored, dict) and isinstance(fresh, dict):
-        added = [f"{path}{k}" for k in fresh if k not in stored]
+        added.update(f"{path}{k}" for k in fresh if k not in stored)
         for key, value in stored.items():
-            if key not in fresh:
-                return f"{path}{key}", added
-            where, more = record_mismatch(value, fresh[key], f"{path}{key}.")
-            added += more
-            if where is not None:
-                return where, added
-        return None, sorted(set(added))
+            _compare(value, fresh[key] if key in fresh else ABSENT, f"{path}{key}.", differences, added)
+        return
     if isinstance(stored, list) and isinstance(fresh, list):
-        if len(stored) != len(fresh):
-            return path.rstrip(".") or "(length)", []
-        added = []
-        for i, (a, b) in enumerate(zip(stored, fresh, strict=True)):
-            where, more = record_mismatch(a, b, f"{path}{i}.")
-            added += [m.replace(f"{path}{i}.", f"{path}*.", 1) for m in more]
-            if where is not None:
-                return where, sorted(set(added))
-        return None, sorted(set(added))
-    same = json.dumps(stored) == json.dumps(fresh)
-    return (None if same else path.rstrip(".") or "(value)"), []
+        for i in range(max(len(stored), len(fresh))):
+            more: set[str] = set()
+            a = stored[i] if i < len(stored) else ABSENT
+            b = fresh[i] if i < len(fresh) else ABSENT
+            _compare(a, b, f"{path}{i}.", differences, more)
+            # One entry per added key, not per row: every iteration row gains the same new metric.
+            added.update(m.replace(f"{path}{i}.", f"{path}*.", 1) for m in more)
+        return
+    if stored is ABSENT or fresh is ABSENT or json.dumps(stored) != json.dumps(fresh):
+        differences.append(Difference(path.rstrip(".") or "(value)", stored, fresh))
+
+
+def record_mismatch(stored: Any, fresh: Any) -> tuple[str | None, list[str]]:
+    """``(first differing key path or None, keys only the fresh has)``: :func:`record_differences`, first only."""
+    differences, added = record_differences(stored, fresh)
+    return (differences[0].path if differences else None), added
+
+
+def record_scores(record: Mapping[str, Any]) -> dict[str, Any]:
+    """A record's scores: ``{"final_score": ..., "eval_return": [one per iteration]}`` (None where missing).
+
+    The rest of a record (collisions, diagnostics) can differ while the policy's evaluations do not; comparing
+    these says which of the two a mismatch is.
+    """
+    rows = record.get("iterations")
+    returns = [r.get("eval_return") if isinstance(r, dict) else None for r in rows] if isinstance(rows, list) else None
+    return {"final_score": record.get("final_score"), "eval_return": returns}
