@@ -138,6 +138,27 @@ def test_table_markdown_with_paper_reference_and_extra_rows() -> None:
     )
 
 
+def test_table_markdown_shows_a_paper_column_only_where_the_paper_has_a_number() -> None:
+    records = [{**r, "longest_collision_run": 3} for r in RECORDS]
+    metrics = ("final_score", "longest_collision_run", "collisions")
+    table = table_markdown(records, metrics, reference={"ours": {"final_score": 8.3}}, extra_rows={"optimal": {}})
+    assert table == (
+        "| method | n | final_score (mean [95% CI]) | final_score (paper) | longest_collision_run (mean [95% CI]) "
+        "| collisions (mean [95% CI]) |\n"
+        "|---|---:|---:|---:|---:|---:|\n"
+        "| source | 1 | -50 | — | 3 | 0 |\n"
+        "| ours | 2 | 8.300 [8.300, 8.300] | 8.300 | 3 [3, 3] | 294 [294, 294] |\n"
+        "| optimal |  | — |  | — | — |\n"
+    )
+    # The paper's numbers are for methods this table does not show: no paper column at all.
+    only_source = [r for r in records if r["method"] == "source"]
+    plain = table_markdown(only_source, metrics)
+    assert table_markdown(only_source, metrics, reference={"ours": {"final_score": 8.3, "collisions": 294}}) == plain
+    assert plain.splitlines()[0] == (
+        "| method | n | final_score (mean [95% CI]) | longest_collision_run (mean [95% CI]) | collisions (mean [95% CI]) |"
+    )
+
+
 def test_table_markdown_without_reference_and_with_varied_seeds() -> None:
     records = [{"method": "darc", "final_score": v, "run_id": str(i)} for i, v in enumerate([1.0, 2.0, 4.0])]
     _, low, high = mean_ci([1.0, 2.0, 4.0])

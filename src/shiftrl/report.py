@@ -274,17 +274,20 @@ def table_markdown(
     """A Markdown table: one row per method, per metric the mean [95% CI] over seeds.
 
     ``reference`` (``{method: {metric: value}}``, e.g. the paper's Table 1) adds a ``<metric>
-    (<reference_label>)`` column after each metric; ``extra_rows`` (same shape) appends fixed rows such as
-    an oracle's score, with ``n`` left blank.
+    (<reference_label>)`` column after each metric it has a value for, for at least one of the table's methods;
+    ``extra_rows`` (same shape) appends fixed rows such as an oracle's score, with ``n`` left blank.
     """
     if not records:
         raise ValueError("table_markdown needs at least one record")
     summaries = {metric: {row["method"]: row for row in summarize(records, metric)} for metric in metrics}
     order = methods_in_order(records, methods)
+    # A reference column where the reference has no number for any row would be a column of dashes.
+    refs = reference or {}
+    referenced = {m for m in metrics if any(refs.get(method, {}).get(m) is not None for method in order)}
     header = ["method", "n"]
     for metric in metrics:
         header.append(f"{metric} (mean [{CONFIDENCE:.0%} CI])")
-        if reference is not None:
+        if metric in referenced:
             header.append(f"{metric} ({reference_label})")
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
     for method in order:
@@ -292,15 +295,14 @@ def table_markdown(
         cells = [method, str(n)]
         for metric in metrics:
             cells.append(_cell(summaries[metric][method]))
-            if reference is not None:
-                ref = reference.get(method, {}).get(metric)
-                cells.append(format_numbers(ref)[0])
+            if metric in referenced:
+                cells.append(format_numbers(refs.get(method, {}).get(metric))[0])
         lines.append("| " + " | ".join(cells) + " |")
     for name, values in (extra_rows or {}).items():
         cells = [name, ""]
         for metric in metrics:
             cells.append(format_numbers(values.get(metric))[0])
-            if reference is not None:
+            if metric in referenced:
                 cells.append("")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
