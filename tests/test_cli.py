@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
+import unicodedata
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
 from shiftrl.cli import app
+from shiftrl.transfer import MAIN_METHODS, METHOD_INFO, METHODS, RECOMMENDED
 
 runner = CliRunner()
 
@@ -23,7 +26,7 @@ def invoke(*args: str) -> tuple[int, str, str]:
 def test_help_lists_verbs() -> None:
     code, out, _ = invoke("--help")
     assert code == 0
-    for verb in ("gridworld", "highway", "transfer", "evaluate", "render", "report", "config"):
+    for verb in ("gridworld", "highway", "transfer", "evaluate", "render", "report", "rerun", "methods", "config"):
         assert verb in out
 
 
@@ -32,6 +35,75 @@ def test_gridworld_help_names_the_contract() -> None:
     assert code == 0
     for flag in ("--layouts", "--source-layout", "--target-layout", "--methods", "--seeds", "--preset", "--out"):
         assert flag in out
+
+
+def test_main_and_recommended_methods_are_registered_and_described() -> None:
+    assert 0 < len(MAIN_METHODS) <= 6 and len(set(MAIN_METHODS)) == len(MAIN_METHODS)
+    assert MAIN_METHODS[:4] == ("source", "target", "darc", "ours") and MAIN_METHODS[-1] == RECOMMENDED
+    assert all(m in METHODS for m in MAIN_METHODS)
+    assert list(METHOD_INFO) == list(METHODS)  # every method has its line, in the registry's order
+    for name, info in METHOD_INFO.items():
+        assert info.group and info.about and info.origin, name
+        assert "\n" not in info.about + info.origin, name
+
+
+def _method_lines(text: str) -> dict[str, list[str]]:
+    """Each method line of ``shiftrl methods`` split into its columns: mark and name, what it is, where from."""
+    lines = {}
+    for line in text.splitlines():
+        name = line[2:].split(" ", 1)[0]
+        if line[:2] in ("  ", "* ") and name in METHODS:
+            assert name not in lines, name
+            lines[name] = re.split(r" {2,}", line.strip())
+    return lines
+
+
+def _display_width(text: str) -> int:
+    return sum(not unicodedata.combining(c) for c in text)
+
+
+def test_methods_lists_the_main_ones_with_the_recommended_marked() -> None:
+    code, out, err = invoke("methods")
+    assert code == 0, err
+    lines = _method_lines(out)
+    assert list(lines) == list(MAIN_METHODS)
+    assert lines["darc"] == [
+        "darc",
+        "source rewards + Δr; collects with the learned policy",
+        "DARC (Eysenbach et al. 2021)",
+    ]
+    assert lines["ours"] == [
+        "ours",
+        "the paper's method: source rewards + Δr, graph collection",
+        "paper §4, Algorithms 1-2",
+    ]
+    info = METHOD_INFO[RECOMMENDED]
+    assert lines[RECOMMENDED] == [f"* {RECOMMENDED}", info.about, info.origin]
+    assert [m for m, columns in lines.items() if columns[0].startswith("* ")] == [RECOMMENDED]
+    # The origins line up as a terminal shows them (an accent such as p̂'s takes no column of its own).
+    rows = [line for line in out.splitlines() if _method_lines(line)]
+    starts = {
+        _display_width(row[: row.rindex(METHOD_INFO[name].origin)]) for row, name in zip(rows, lines, strict=True)
+    }
+    assert len(starts) == 1
+    assert out.endswith(
+        "\n\n* recommended: this project's current best candidate (shiftrl.transfer.RECOMMENDED).\n"
+        "`shiftrl methods --all` lists every registered method, the ablations too.\n"
+    )
+
+
+def test_methods_all_lists_every_registered_method_grouped() -> None:
+    code, out, err = invoke("methods", "--all")
+    assert code == 0, err
+    lines = _method_lines(out)
+    assert list(lines) == list(METHODS)
+    for name, columns in lines.items():
+        info = METHOD_INFO[name]
+        assert columns == [("* " if name == RECOMMENDED else "") + name, info.about, info.origin]
+    headings = [line for line in out.splitlines() if line.endswith(":")]
+    assert headings == [f"{g}:" for g in dict.fromkeys(i.group for i in METHOD_INFO.values())]
+    assert headings[:2] == ["The paper's comparison (§5):", "The paper's ablations of ours:"]
+    assert out.count("\n\n") == len(headings)  # a blank line before every group but the first, and the footnote
 
 
 def test_config_describes_every_field() -> None:
@@ -43,7 +115,11 @@ def test_config_describes_every_field() -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (("--methods", "ours,dqn"), "--methods: unknown method 'dqn' (valid: source, target, darc, ours,"),
+        (
+            ("--methods", "ours,dqn"),
+            f"--methods: unknown method 'dqn' (main methods: {', '.join(MAIN_METHODS)}; "
+            f"`shiftrl methods --all` lists all {len(METHODS)})",
+        ),
         (("--seeds", "0,x"), "--seeds: expected non-negative integers, got 'x' in '0,x'"),
         (("--seeds", "1,1"), "--seeds: duplicate entries in '1,1'"),
         (("--preset", "huge"), "--preset: unknown preset 'huge' (valid: paper, paper-iql, quick, smoke)"),

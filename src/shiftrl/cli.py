@@ -1,4 +1,5 @@
-"""The ``shiftrl`` command line: ``gridworld``, ``highway``, ``transfer``, ``evaluate``, ``render``, ``report``, ``config``.
+"""The ``shiftrl`` command line: ``gridworld``, ``highway``, ``transfer``, ``evaluate``, ``render``, ``report``,
+``rerun``, ``methods``, ``config``.
 
 Errors a user can fix (bad values, bad files, bad layouts) print one line and exit with status 2 — no traceback.
 """
@@ -10,6 +11,8 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+
+from shiftrl._methods import MAIN_METHODS, RECOMMENDED
 
 __all__ = ["app", "main"]
 
@@ -67,7 +70,10 @@ def _methods(text: str) -> list[str]:
     methods = _split(text, "methods")
     for m in methods:
         if m not in METHODS:
-            raise UserError(f"--methods: unknown method {m!r} (valid: {', '.join(METHODS)})")
+            raise UserError(
+                f"--methods: unknown method {m!r} (main methods: {', '.join(MAIN_METHODS)}; "
+                f"`shiftrl methods --all` lists all {len(METHODS)})"
+            )
     return methods
 
 
@@ -555,6 +561,37 @@ def _json_text(value: Any) -> str:
 
     # The values as the run file spells them, so that 1 and 1.0 (which differ byte for byte) look different.
     return "(absent)" if value is ABSENT else json.dumps(value, sort_keys=True)
+
+
+@app.command("methods")
+def methods_cmd(
+    all_: Annotated[bool, typer.Option("--all", help="Every registered method, the ablations too, grouped.")] = False,
+) -> None:
+    """The main methods, one line each: what it is and where it comes from; * marks the recommended one."""
+    import unicodedata
+
+    from shiftrl.transfer import METHOD_INFO, METHODS
+
+    def shown(text: str) -> int:  # the columns a terminal gives it: p̂'s accent is a character but takes none
+        return sum(not unicodedata.combining(c) for c in text)
+
+    names = list(METHODS) if all_ else list(MAIN_METHODS)
+    width = max(len(m) for m in names)
+    about = max(shown(METHOD_INFO[m].about) for m in names)
+    group = None
+    for name in names:
+        info = METHOD_INFO[name]
+        if all_ and info.group != group:
+            if group is not None:
+                typer.echo()
+            typer.echo(f"{info.group}:")
+            group = info.group
+        mark = "*" if name == RECOMMENDED else " "
+        padding = " " * (about - shown(info.about))
+        typer.echo(f"{mark} {name:<{width}}  {info.about}{padding}  {info.origin}")
+    typer.echo("\n* recommended: this project's current best candidate (shiftrl.transfer.RECOMMENDED).")
+    if not all_:
+        typer.echo("`shiftrl methods --all` lists every registered method, the ablations too.")
 
 
 @app.command("config")

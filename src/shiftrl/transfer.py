@@ -15,6 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from shiftrl._methods import MAIN_METHODS, RECOMMENDED
 from shiftrl.behaviour import GraphBehaviourPolicy
 from shiftrl.classifiers import ClassifierConfig, DomainClassifier
 from shiftrl.corrections import (
@@ -41,8 +42,12 @@ from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
 
 __all__ = [
     "DEFER_EVIDENCE",
+    "MAIN_METHODS",
     "METHODS",
+    "METHOD_INFO",
+    "RECOMMENDED",
     "SUPPORT",
+    "MethodInfo",
     "MethodSpec",
     "TransferConfig",
     "TransferResult",
@@ -199,6 +204,71 @@ leaves thinly evidenced greedy choices to the learned policy (``GraphConfig.min_
 (``GraphConfig.min_evidence_when``), and ``ours-filtered-supported``, which then also leaves to the learned policy
 the greedy actions that policy does not support (``GraphConfig.policy_support``), and ``ours-supported-dr`` /
 ``darc-supported-dr``, which add eq. 14's Δr only where the target data hold the pair (``MethodSpec.delta_support``)."""
+
+
+@dataclass(frozen=True)
+class MethodInfo:
+    """One line about a method for ``shiftrl methods``: its group, what it is and where it comes from."""
+
+    group: str
+    """Heading it is listed under by ``shiftrl methods --all``."""
+    about: str
+    """What it is, in a few words."""
+    origin: str
+    """Where it comes from: a section of the paper, a prior method, or this project's docs/method.md."""
+
+
+_PAPER = "The paper's comparison (§5)"
+_ABLATION = "The paper's ablations of ours"
+_SAFE = "ours with this project's safe-collection remedies undone"
+_BOUNDED = "This project's bounded uses of the classifiers"
+_DEFER = "ours-filtered whose graph leaves some choices to the learned policy"
+_GATED = "This project's Δr only where the target data identify it"
+
+
+def _here(section: str) -> str:
+    # The start of the docs/method.md heading that explains the method (the rest of a heading names the config).
+    return f"this project: docs/method.md § {section}"
+
+
+_SAFETY, _BOUNDS, _THIN = _here("Safe collection"), _here("Bounded uses"), _here("Deferring thin greedy choices")
+_WHERE = _here("Δr only where the target data identify it")
+
+METHOD_INFO: dict[str, MethodInfo] = {
+    "source": MethodInfo(_PAPER, "the learner on source data, raw rewards; collects nothing", "paper §5, baseline"),
+    "target": MethodInfo(_PAPER, "the learner on target data only; collects with its policy", "paper §5, baseline"),
+    "darc": MethodInfo(_PAPER, "source rewards + Δr; collects with the learned policy", "DARC (Eysenbach et al. 2021)"),
+    "ours": MethodInfo(_PAPER, "the paper's method: source rewards + Δr, graph collection", "paper §4, Algorithms 1-2"),
+    "ours-no-intrinsic": MethodInfo(_ABLATION, "ours without eq. 7's count bonus (α = 0)", "paper §4.2, eq. 7"),
+    "ours-no-filter": MethodInfo(_ABLATION, "ours with every source transition in the graph (η = 0)", "paper §4.2"),
+    "ours-no-reward-mod": MethodInfo(_ABLATION, "ours with raw source rewards (no Δr)", "paper §4.1"),
+    "ours-printed-graph": MethodInfo(_SAFE, "ours with eq. 7-8 and Algorithm 1 as printed", _SAFETY),
+    "ours-no-untried": MethodInfo(_SAFE, "ours without the untried-action prior u = 0", _SAFETY),
+    "ours-loop-bonus": MethodInfo(_SAFE, "ours paying the count bonus on self-loops", _SAFETY),
+    "ours-stale-loops": MethodInfo(_SAFE, "ours without exact self-loops or the backup before acting", _SAFETY),
+    "ours-count-bonus": MethodInfo(
+        _SAFE, "ours paying eq. 7's bonus in a deterministic graph too", _here("No count bonus")
+    ),
+    "ours-filtered": MethodInfo(
+        _BOUNDED, "ours; learner data: top 50% of source by Δr, raw rewards", "IGDF (Wen et al. 2024) + " + _BOUNDS
+    ),
+    "ours-filtered-no-filter": MethodInfo(_BOUNDED, "ours-filtered with all source transitions", _BOUNDS),
+    "ours-filtered-eq14": MethodInfo(_BOUNDED, "ours-filtered adding eq. 14's Δr to the kept rewards", _BOUNDS),
+    "ours-filtered-standardized": MethodInfo(_BOUNDED, "ours-filtered adding a standardized Δr", _BOUNDS),
+    "ours-filtered-clipped": MethodInfo(_BOUNDED, "ours-filtered adding a centred, clipped Δr", _BOUNDS),
+    "ours-filtered-absolute-eta": MethodInfo(_BOUNDED, "ours-filtered with the printed graph η = 0.5", _BOUNDS),
+    "darc-filtered": MethodInfo(_BOUNDED, "ours-filtered collecting with the learned policy", _BOUNDS),
+    "ours-filtered-defer": MethodInfo(_DEFER, "ours-filtered; greedy pairs with < 5 samples go to the policy", _THIN),
+    "ours-filtered-defer-stochastic": MethodInfo(
+        _DEFER, "ours-filtered-defer, only while the graph's p̂ shows noise", _THIN
+    ),
+    "ours-filtered-supported": MethodInfo(
+        _DEFER, "ours-filtered; where p̂ is noisy the policy can veto the graph", _here("Leaving to the learned policy")
+    ),
+    "ours-supported-dr": MethodInfo(_GATED, "ours adding Δr only where the target data hold (φ(s), a)", _WHERE),
+    "darc-supported-dr": MethodInfo(_GATED, "darc adding Δr only where the target data hold (φ(s), a)", _WHERE),
+}
+"""One line per method of :data:`METHODS`, in its order, for ``shiftrl methods`` (a new method needs one here)."""
 
 
 @dataclass(frozen=True)

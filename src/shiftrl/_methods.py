@@ -1,0 +1,20 @@
+"""The names of the main methods and of the recommended one; use them as ``shiftrl.transfer.MAIN_METHODS`` and
+``shiftrl.transfer.RECOMMENDED``.
+
+They live apart from :mod:`shiftrl.transfer`, which imports torch (about 3 s), because the command line builds
+its ``--methods`` help and defaults from them when it is imported, and ``shiftrl --help`` should not wait for
+torch. ``tests/test_cli.py`` checks that every name here is registered in ``shiftrl.transfer.METHODS``.
+"""
+
+from __future__ import annotations
+
+__all__ = ["MAIN_METHODS", "RECOMMENDED"]
+
+RECOMMENDED = "ours-filtered-supported"
+"""The method this project currently recommends: its best candidate so far (highway paper preset: 99.7 with 15.6
+collisions, docs/results_highway.md; on the gridworld it is ``ours-filtered``, record for record). To be chosen
+again; changing it is this one line."""
+
+MAIN_METHODS: tuple[str, ...] = tuple(dict.fromkeys(("source", "target", "darc", "ours", RECOMMENDED)))
+"""The methods ``shiftrl methods`` and every run verb's ``--methods`` help name (at most 6): the paper's
+comparison — source, target, darc and ours as printed — then :data:`RECOMMENDED` (once, whatever it is)."""
