@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 demo: setup
-	$(BIN)/shiftrl gridworld --preset paper --out results/gridworld
+	$(BIN)/shiftrl gridworld --preset paper --methods source,target,darc,ours --out results/gridworld
 
 lint: setup
 	$(BIN)/ruff check src tests bench

@@ -10,6 +10,7 @@ import unicodedata
 from pathlib import Path
 
 import pytest
+import typer
 from typer.testing import CliRunner
 
 from shiftrl.cli import app
@@ -104,6 +105,30 @@ def test_methods_all_lists_every_registered_method_grouped() -> None:
     assert headings == [f"{g}:" for g in dict.fromkeys(i.group for i in METHOD_INFO.values())]
     assert headings[:2] == ["The paper's comparison (§5):", "The paper's ablations of ours:"]
     assert out.count("\n\n") == len(headings)  # a blank line before every group but the first, and the footnote
+
+
+@pytest.mark.parametrize("verb", ["gridworld", "highway", "transfer"])
+def test_every_run_verb_names_the_main_methods_in_at_most_12_help_lines(verb: str) -> None:
+    res = runner.invoke(app, [verb, "--help"], env={"COLUMNS": "80", "TERMINAL_WIDTH": "80"})
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert max(len(line) for line in lines) <= 80
+    first = next(i for i, line in enumerate(lines) if "--methods" in line)
+    column = lines[first].index("Comma-separated")
+    block = [lines[first]]
+    for line in lines[first + 1 :]:  # continuation lines: nothing left of the help column
+        if line[1:column].strip():
+            break
+        block.append(line)
+    assert len(block) <= 12, "\n".join(block)
+    text = " ".join(line[column:].strip(" │") for line in block)
+    assert text == (
+        f"Comma-separated methods. The main ones: {', '.join(MAIN_METHODS[:-1])} and {RECOMMENDED} (recommended). "
+        "`shiftrl methods` says what each is, `shiftrl methods --all` lists the ablations. "
+        f"[default: source, target, darc, {RECOMMENDED}]"
+    )
+    (param,) = [p for p in typer.main.get_command(app).commands[verb].params if p.name == "methods"]
+    assert param.default == f"source, target, darc, {RECOMMENDED}"
 
 
 def test_config_describes_every_field() -> None:

@@ -45,7 +45,8 @@ def sac_calls(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 def test_smoke_sweep_through_cli(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sac_calls: list[int]) -> None:
     monkeypatch.setenv(hw.CACHE_ENV, str(tmp_path / "cache"))
     out = tmp_path / "out"
-    args = ["highway", "--preset", "smoke", "--seeds", "0", "--out", str(out), "--backend", "inline", "-q"]
+    methods = ["--methods", "source,target,darc,ours"]  # the paper's four, whatever the default list is
+    args = ["highway", "--preset", "smoke", *methods, "--seeds", "0", "--out", str(out), "--backend", "inline", "-q"]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
     assert len(sac_calls) == 1  # one SAC run for the seed, shared by all four methods

@@ -16,6 +16,10 @@ from shiftrl._methods import MAIN_METHODS, RECOMMENDED
 
 __all__ = ["app", "main"]
 
+DEFAULT_METHODS = ", ".join(dict.fromkeys(("source", "target", "darc", RECOMMENDED)))
+"""The run verbs' default ``--methods``: the paper's baselines and the recommended method. Spaces after the commas
+(``_split`` strips them) let ``--help`` wrap the default at 80 columns, where rich cuts a comma-joined word off."""
+
 app = typer.Typer(
     name="shiftrl",
     help=(
@@ -145,16 +149,9 @@ GridPresetOpt = Annotated[
 MethodsOpt = Annotated[
     str,
     typer.Option(
-        help="Comma-separated methods: source, target, darc, ours; the paper's ablations ours-no-intrinsic, "
-        "ours-no-filter, ours-no-reward-mod; ours with the safe-collection remedies undone, all "
-        "(ours-printed-graph) or one (ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus); "
-        "the bounded method ours-filtered with its ablations darc-filtered, ours-filtered-no-filter, ours-filtered-eq14, "
-        "ours-filtered-standardized, ours-filtered-clipped, ours-filtered-absolute-eta; ours-filtered-defer, whose "
-        "graph leaves greedy choices resting on fewer than 5 transitions to the learned policy, and "
-        "ours-filtered-defer-stochastic, which does so only where the graph's dynamics look stochastic; "
-        "ours-filtered-supported, which there also leaves to the learned policy the graph's actions that policy "
-        "gives less than uniform probability; ours-supported-dr and darc-supported-dr, which add eq. 14's Δr only "
-        "where the target data hold the pair (φ(s), a) (docs/method.md)."
+        help="Comma-separated methods. The main ones: "
+        f"{', '.join(m for m in MAIN_METHODS if m != RECOMMENDED)} and {RECOMMENDED} (recommended). "
+        "`shiftrl methods` says what each is, `shiftrl methods --all` lists the ablations."
     ),
 ]
 SeedsOpt = Annotated[str, typer.Option(help="Comma-separated seeds (non-negative integers).")]
@@ -195,7 +192,7 @@ def gridworld(
     layouts: Annotated[str, typer.Option(help="Built-in layout pair: paper, detour, disjoint, maze, comb.")] = "paper",
     source_layout: Annotated[Path | None, typer.Option(help="Source layout file (with --target-layout).")] = None,
     target_layout: Annotated[Path | None, typer.Option(help="Target layout file (with --source-layout).")] = None,
-    methods: MethodsOpt = "source,target,darc,ours",
+    methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0,1,2,3,4",
     preset: GridPresetOpt = "paper",
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/gridworld"),
@@ -230,7 +227,7 @@ def gridworld(
 
 @app.command()
 def highway(
-    methods: MethodsOpt = "source,target,darc,ours",
+    methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0,1,2,3,4",
     preset: PresetOpt = "quick",
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/highway"),
@@ -286,7 +283,7 @@ def transfer(
     initial_steps: Annotated[
         int | None, typer.Option(help="Initial target data: this many transitions of a uniformly random policy.")
     ] = None,
-    methods: MethodsOpt = "source,target,darc,ours",
+    methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0",
     preset: Annotated[
         str, typer.Option(help="Budget preset: default (TransferConfig's defaults), quick, smoke.")
