@@ -215,6 +215,21 @@ def test_bad_transfer_inputs(data: dict[str, Path], tmp_path: Path, monkeypatch:
         _one_line_exit_2(["transfer", *out, *args], message, tmp_path)
 
 
+def test_a_method_that_cannot_serve_box_actions_is_refused_before_any_run(
+    data: dict[str, Path], tmp_path: Path
+) -> None:
+    """ours-filtered-supported asks π(a|s) for a probability, which Box actions do not give: one line, exit 2, no
+    output directory (it used to start the run, fail inside it and exit 1)."""
+    args = ["transfer", "--source", data["pendulum"], "--target-env", "Pendulum-v1", "--initial-steps", "10"]
+    for methods in (["--methods", "ours-filtered-supported"], []):  # named, or in the default list
+        _one_line_exit_2(
+            [*args, *methods, "--preset", "smoke", "--out", tmp_path / "o", "--backend", "inline"],
+            "method 'ours-filtered-supported' cannot run here: GraphConfig.policy_support: needs discrete actions "
+            "(π(a|s) as a probability), got Box(-2.0, 2.0, (1,), float32)",
+            tmp_path,
+        )
+
+
 def test_bad_evaluate_and_render_inputs(sweep: Path, data: dict[str, Path], tmp_path: Path) -> None:
     policy = _policy(sweep, "ours")
     raw = policy.read_bytes()

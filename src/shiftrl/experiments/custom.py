@@ -28,7 +28,7 @@ from shiftrl.data import RandomPolicy, TransitionDataset, collect
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.learners import AWACConfig
-from shiftrl.transfer import TransferConfig, run_transfer
+from shiftrl.transfer import TransferConfig, check_policy_support, run_transfer
 
 __all__ = [
     "EXPERIMENT",
@@ -343,6 +343,7 @@ def sweep(
         embedding, key = choose_embedding(data, env), choose_collision_key(env)
     finally:
         env.close()
+    space = env.action_space
     graph = replace(base.transfer.graph, embedding=embedding)
     base = replace(base, transfer=replace(base.transfer, graph=graph, collision_key=key))
     base = replace(
@@ -353,8 +354,12 @@ def sweep(
         else "",
     )
     resolve(base, file=config_file, overrides=overrides)  # a bad override fails here, before anything is written
+    # EXPERIMENT has no check of its own: the action space is the user's environment's, known only from here on.
+    # Bound to it, run_experiment refuses a method that cannot serve it (policy support on Box actions) before
+    # any run, instead of every such run failing inside run_transfer.
+    experiment = replace(EXPERIMENT, check=lambda config: check_policy_support(config.transfer, space))
     return run_experiment(
-        EXPERIMENT,
+        experiment,
         preset=preset,
         methods=methods,
         seeds=seeds,

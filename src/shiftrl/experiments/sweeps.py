@@ -107,7 +107,10 @@ def run_experiment(
         specs = [RunSpec(config=config.with_method(m), seed=s) for m in methods for s in seeds]
     if exp.check is not None:
         for spec in specs:
-            exp.check(spec.config)
+            try:
+                exp.check(spec.config)
+            except ValueError as exc:  # name the method: the default --methods may hold one the user did not type
+                raise ValueError(f"method {spec.config.method!r} cannot run here: {exc}") from None
     sweep_config = {
         "experiment": exp.name,
         "preset": preset,
