@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
+import unicodedata
 from pathlib import Path
 
 import pytest
+import typer
 from typer.testing import CliRunner
 
 from shiftrl.cli import app
+from shiftrl.transfer import MAIN_METHODS, METHOD_INFO, METHODS, RECOMMENDED
 
 runner = CliRunner()
 
@@ -23,7 +27,7 @@ def invoke(*args: str) -> tuple[int, str, str]:
 def test_help_lists_verbs() -> None:
     code, out, _ = invoke("--help")
     assert code == 0
-    for verb in ("gridworld", "highway", "transfer", "evaluate", "render", "report", "config"):
+    for verb in ("gridworld", "highway", "transfer", "evaluate", "render", "report", "rerun", "methods", "config"):
         assert verb in out
 
 
@@ -32,6 +36,99 @@ def test_gridworld_help_names_the_contract() -> None:
     assert code == 0
     for flag in ("--layouts", "--source-layout", "--target-layout", "--methods", "--seeds", "--preset", "--out"):
         assert flag in out
+
+
+def test_main_and_recommended_methods_are_registered_and_described() -> None:
+    assert 0 < len(MAIN_METHODS) <= 6 and len(set(MAIN_METHODS)) == len(MAIN_METHODS)
+    assert MAIN_METHODS[:4] == ("source", "target", "darc", "ours") and MAIN_METHODS[-1] == RECOMMENDED
+    assert all(m in METHODS for m in MAIN_METHODS)
+    assert list(METHOD_INFO) == list(METHODS)  # every method has its line, in the registry's order
+    for name, info in METHOD_INFO.items():
+        assert info.group and info.about and info.origin, name
+        assert "\n" not in info.about + info.origin, name
+
+
+def _method_lines(text: str) -> dict[str, list[str]]:
+    """Each method line of ``shiftrl methods`` split into its columns: mark and name, what it is, where from."""
+    lines = {}
+    for line in text.splitlines():
+        name = line[2:].split(" ", 1)[0]
+        if line[:2] in ("  ", "* ") and name in METHODS:
+            assert name not in lines, name
+            lines[name] = re.split(r" {2,}", line.strip())
+    return lines
+
+
+def _display_width(text: str) -> int:
+    return sum(not unicodedata.combining(c) for c in text)
+
+
+def test_methods_lists_the_main_ones_with_the_recommended_marked() -> None:
+    code, out, err = invoke("methods")
+    assert code == 0, err
+    lines = _method_lines(out)
+    assert list(lines) == list(MAIN_METHODS)
+    assert lines["darc"] == [
+        "darc",
+        "source rewards + Δr; collects with the learned policy",
+        "DARC (Eysenbach et al. 2021)",
+    ]
+    assert lines["ours"] == [
+        "ours",
+        "the paper's method: source rewards + Δr, graph collection",
+        "paper §4, Algorithms 1-2",
+    ]
+    info = METHOD_INFO[RECOMMENDED]
+    assert lines[RECOMMENDED] == [f"* {RECOMMENDED}", info.about, info.origin]
+    assert [m for m, columns in lines.items() if columns[0].startswith("* ")] == [RECOMMENDED]
+    # The origins line up as a terminal shows them (an accent such as p̂'s takes no column of its own).
+    rows = [line for line in out.splitlines() if _method_lines(line)]
+    starts = {
+        _display_width(row[: row.rindex(METHOD_INFO[name].origin)]) for row, name in zip(rows, lines, strict=True)
+    }
+    assert len(starts) == 1
+    assert out.endswith(
+        "\n\n* recommended: this project's current best candidate (shiftrl.transfer.RECOMMENDED).\n"
+        "`shiftrl methods --all` lists every registered method, the ablations too.\n"
+    )
+
+
+def test_methods_all_lists_every_registered_method_grouped() -> None:
+    code, out, err = invoke("methods", "--all")
+    assert code == 0, err
+    lines = _method_lines(out)
+    assert list(lines) == list(METHODS)
+    for name, columns in lines.items():
+        info = METHOD_INFO[name]
+        assert columns == [("* " if name == RECOMMENDED else "") + name, info.about, info.origin]
+    headings = [line for line in out.splitlines() if line.endswith(":")]
+    assert headings == [f"{g}:" for g in dict.fromkeys(i.group for i in METHOD_INFO.values())]
+    assert headings[:2] == ["The paper's comparison (§5):", "The paper's ablations of ours:"]
+    assert out.count("\n\n") == len(headings)  # a blank line before every group but the first, and the footnote
+
+
+@pytest.mark.parametrize("verb", ["gridworld", "highway", "transfer"])
+def test_every_run_verb_names_the_main_methods_in_at_most_12_help_lines(verb: str) -> None:
+    res = runner.invoke(app, [verb, "--help"], env={"COLUMNS": "80", "TERMINAL_WIDTH": "80"})
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert max(len(line) for line in lines) <= 80
+    first = next(i for i, line in enumerate(lines) if "--methods" in line)
+    column = lines[first].index("Comma-separated")
+    block = [lines[first]]
+    for line in lines[first + 1 :]:  # continuation lines: nothing left of the help column
+        if line[1:column].strip():
+            break
+        block.append(line)
+    assert len(block) <= 12, "\n".join(block)
+    text = " ".join(line[column:].strip(" │") for line in block)
+    assert text == (
+        f"Comma-separated methods. The main ones: {', '.join(MAIN_METHODS[:-1])} and {RECOMMENDED} (recommended). "
+        "`shiftrl methods` says what each is, `shiftrl methods --all` lists the ablations. "
+        f"[default: source, target, darc, {RECOMMENDED}]"
+    )
+    (param,) = [p for p in typer.main.get_command(app).commands[verb].params if p.name == "methods"]
+    assert param.default == f"source, target, darc, {RECOMMENDED}"
 
 
 def test_config_describes_every_field() -> None:
@@ -43,7 +140,11 @@ def test_config_describes_every_field() -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (("--methods", "ours,dqn"), "--methods: unknown method 'dqn' (valid: source, target, darc, ours,"),
+        (
+            ("--methods", "ours,dqn"),
+            f"--methods: unknown method 'dqn' (main methods: {', '.join(MAIN_METHODS)}; "
+            f"`shiftrl methods --all` lists all {len(METHODS)})",
+        ),
         (("--seeds", "0,x"), "--seeds: expected non-negative integers, got 'x' in '0,x'"),
         (("--seeds", "1,1"), "--seeds: duplicate entries in '1,1'"),
         (("--preset", "huge"), "--preset: unknown preset 'huge' (valid: paper, paper-iql, quick, smoke)"),
@@ -203,10 +304,11 @@ def test_rerun_checks_a_record_byte_for_byte(tmp_path: Path) -> None:
     code, stdout, err = invoke("rerun", str(run_file))
     assert code == 0 and "identical record" in stdout, err
     payload = json.loads(run_file.read_text())
-    payload["record"]["final_score"] += 1.0  # a tampered (or stale) record is caught
+    score = payload["record"]["final_score"]
+    payload["record"]["final_score"] = score + 1.0  # a tampered (or stale) record is caught
     run_file.write_text(json.dumps(payload))
     code, _, err = invoke("rerun", str(run_file))
-    assert code == 1 and "first differing key: 'final_score'" in err
+    assert code == 1 and f"  final_score: stored {json.dumps(score + 1.0)}, fresh {json.dumps(score)}\n" in err, err
     code, _, err = invoke("rerun", str(tmp_path / "missing.json"))
     assert code == 2 and err.strip().endswith("no such run file")
 
@@ -221,4 +323,94 @@ def test_record_mismatch_allows_added_metrics_only() -> None:
     changed = {**grown, "iterations": [{"eval_return": 1.0}, {"eval_return": 2.5}]}
     assert record_mismatch(stored, changed)[0] == "iterations.1.eval_return"
     assert record_mismatch(stored, {"iterations": stored["iterations"]})[0] == "final_score"
-    assert record_mismatch(stored, {**stored, "iterations": stored["iterations"][:1]})[0] == "iterations"
+    assert record_mismatch(stored, {**stored, "iterations": stored["iterations"][:1]})[0] == "iterations.1"
+
+
+def test_record_differences_lists_every_field_with_both_values() -> None:
+    from shiftrl.experiments.sweeps import ABSENT, Difference, record_differences, record_scores
+
+    stored = {
+        "final_score": 8.3,
+        "collisions": 3,
+        "seed": 1,
+        "iterations": [{"eval_return": -50.0, "collisions": 0}, {"eval_return": 8.3, "collisions": 3}, {"k": 2}],
+    }
+    fresh = {
+        "final_score": 7.5,
+        "collisions": 3.0,  # the same number, not the same bytes in the run file
+        "added": True,
+        "iterations": [{"eval_return": -50.0, "collisions": 0, "x": 1}, {"eval_return": 7.5, "collisions": 4}],
+    }
+    assert record_differences(stored, fresh) == (
+        [
+            Difference("final_score", 8.3, 7.5),
+            Difference("collisions", 3, 3.0),
+            Difference("seed", 1, ABSENT),
+            Difference("iterations.1.eval_return", 8.3, 7.5),
+            Difference("iterations.1.collisions", 3, 4),
+            Difference("iterations.2", {"k": 2}, ABSENT),
+        ],
+        ["added", "iterations.*.x"],
+    )
+    assert record_differences(fresh, stored)[0][-1] == Difference("iterations.2", ABSENT, {"k": 2})
+    assert record_differences(stored, stored) == ([], [])
+    assert record_differences({"a": [1]}, {"a": {"0": 1}}) == ([Difference("a", [1], {"0": 1})], [])
+    assert record_scores(stored) == {"final_score": 8.3, "eval_return": [-50.0, 8.3, None]}
+    assert record_scores({"final_score": 1.0}) == {"final_score": 1.0, "eval_return": None}
+
+
+def _rerun_output(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, stored: dict[str, object], fresh: dict[str, object]
+) -> tuple[int, str, str]:
+    from shiftrl.experiments import sweeps
+
+    monkeypatch.setattr(sweeps, "rerun", lambda run_file: (stored, fresh))
+    run_file = tmp_path / "ours-s0-abc.json"
+    run_file.write_text("{}")
+    return invoke("rerun", str(run_file))
+
+
+def test_rerun_lists_each_differing_field_and_whether_the_scores_agree(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rows = [{"eval_return": -50.0, "collisions": 0}, {"eval_return": 8.3, "collisions": 3}]
+    stored = {"final_score": 8.3, "collisions": 3, "worst_collisions_per_1k_steps": 12.5, "iterations": rows}
+    fresh = {
+        "final_score": 8.3,
+        "collisions": 4,
+        "worst_collisions_per_1k_steps": 13.0,
+        "iterations": [rows[0], {"eval_return": 8.3, "collisions": 4, "graph_vetoed_steps": 2}],
+    }
+    code, out, err = _rerun_output(tmp_path, monkeypatch, stored, fresh)
+    assert (code, out) == (1, "")
+    assert err == (
+        "ours-s0-abc.json: records differ in 3 field(s):\n"
+        "  collisions: stored 3, fresh 4\n"
+        "  worst_collisions_per_1k_steps: stored 12.5, fresh 13.0\n"
+        "  iterations.1.collisions: stored 3, fresh 4\n"
+        "  (today's record also adds iterations.*.graph_vetoed_steps)\n"
+        "scores agree: final_score 8.3; eval_return [-50.0, 8.3]\n"
+    )
+
+    fresh = {**stored, "final_score": 7.5, "iterations": [rows[0], {"eval_return": 7.5, "collisions": 3}]}
+    code, out, err = _rerun_output(tmp_path, monkeypatch, stored, fresh)
+    assert (code, out) == (1, "")
+    assert err == (
+        "ours-s0-abc.json: records differ in 2 field(s):\n"
+        "  final_score: stored 8.3, fresh 7.5\n"
+        "  iterations.1.eval_return: stored 8.3, fresh 7.5\n"
+        "scores differ: final_score stored 8.3, fresh 7.5; eval_return stored [-50.0, 8.3], fresh [-50.0, 7.5]\n"
+    )
+
+    code, out, err = _rerun_output(tmp_path, monkeypatch, stored, {**stored, "iterations": rows[:1]})
+    assert code == 1
+    assert err.splitlines()[1:] == [
+        '  iterations.1: stored {"collisions": 3, "eval_return": 8.3}, fresh (absent)',
+        "scores differ: final_score stored 8.3, fresh 8.3; eval_return stored [-50.0, 8.3], fresh [-50.0]",
+    ]
+
+    code, out, err = _rerun_output(tmp_path, monkeypatch, stored, {**stored, "new": 1})
+    assert (code, err) == (0, "")
+    assert out == "ours-s0-abc.json: every stored value reproduced exactly (final_score=8.3); today's record adds new\n"
+    code, out, _ = _rerun_output(tmp_path, monkeypatch, stored, dict(stored))
+    assert (code, out) == (0, "ours-s0-abc.json: identical record (final_score=8.3)\n")

@@ -215,6 +215,28 @@ def test_bad_transfer_inputs(data: dict[str, Path], tmp_path: Path, monkeypatch:
         _one_line_exit_2(["transfer", *out, *args], message, tmp_path)
 
 
+def test_a_method_whose_parts_cannot_serve_the_env_is_refused_before_any_run(
+    data: dict[str, Path], tmp_path: Path
+) -> None:
+    """A support threshold above the gridworld's 4 actions supports no action: one line, exit 2, no output
+    directory (this used to start the run, fail inside it and exit 1)."""
+    args = ["transfer", "--source", data["grid"], *GRID, "--initial-steps", "10", "--methods", "ours"]
+    _one_line_exit_2(
+        [*args, "--set", "transfer.graph.policy_support=5", "--preset", "smoke", "--out", tmp_path / "o"],
+        "method 'ours' cannot run here: GraphConfig.policy_support: expected at most the number of actions (4)",
+        tmp_path,
+    )
+
+
+def test_the_recommended_method_serves_box_actions(data: dict[str, Path], tmp_path: Path) -> None:
+    """The default method list, the recommended method included, runs on Pendulum's Box actions."""
+    out = tmp_path / "pend"
+    code, _, err = invoke("transfer", "--source", data["pendulum"], "--target-env", "Pendulum-v1", "--initial-steps",
+                          "200", "--preset", "smoke", "--seeds", "0", "--out", out, "--backend", "inline", "-q")  # fmt: skip
+    assert code == 0, err
+    assert (out / "results.json").exists()
+
+
 def test_bad_evaluate_and_render_inputs(sweep: Path, data: dict[str, Path], tmp_path: Path) -> None:
     policy = _policy(sweep, "ours")
     raw = policy.read_bytes()

@@ -1,4 +1,5 @@
-"""The ``shiftrl`` command line: ``gridworld``, ``highway``, ``mujoco``, ``transfer``, ``evaluate``, ``render``, ``report``, ``config``.
+"""The ``shiftrl`` command line: ``gridworld``, ``highway``, ``mujoco``, ``transfer``, ``evaluate``, ``render``,
+``report``, ``rerun``, ``methods``, ``config``.
 
 Errors a user can fix (bad values, bad files, bad layouts) print one line and exit with status 2 — no traceback.
 """
@@ -11,7 +12,13 @@ from typing import Annotated, Any
 
 import typer
 
+from shiftrl._methods import MAIN_METHODS, RECOMMENDED
+
 __all__ = ["app", "main"]
+
+DEFAULT_METHODS = ", ".join(dict.fromkeys(("source", "target", "darc", RECOMMENDED)))
+"""The run verbs' default ``--methods``: the paper's baselines and the recommended method. Spaces after the commas
+(``_split`` strips them) let ``--help`` wrap the default at 80 columns, where rich cuts a comma-joined word off."""
 
 app = typer.Typer(
     name="shiftrl",
@@ -67,7 +74,10 @@ def _methods(text: str) -> list[str]:
     methods = _split(text, "methods")
     for m in methods:
         if m not in METHODS:
-            raise UserError(f"--methods: unknown method {m!r} (valid: {', '.join(METHODS)})")
+            raise UserError(
+                f"--methods: unknown method {m!r} (main methods: {', '.join(MAIN_METHODS)}; "
+                f"`shiftrl methods --all` lists all {len(METHODS)})"
+            )
     return methods
 
 
@@ -139,16 +149,9 @@ GridPresetOpt = Annotated[
 MethodsOpt = Annotated[
     str,
     typer.Option(
-        help="Comma-separated methods: source, target, darc, ours; the paper's ablations ours-no-intrinsic, "
-        "ours-no-filter, ours-no-reward-mod; ours with the safe-collection remedies undone, all "
-        "(ours-printed-graph) or one (ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus); "
-        "the bounded method ours-filtered with its ablations darc-filtered, ours-filtered-no-filter, ours-filtered-eq14, "
-        "ours-filtered-standardized, ours-filtered-clipped, ours-filtered-absolute-eta; ours-filtered-defer, whose "
-        "graph leaves greedy choices resting on fewer than 5 transitions to the learned policy, and "
-        "ours-filtered-defer-stochastic, which does so only where the graph's dynamics look stochastic; "
-        "ours-filtered-supported, which there also leaves to the learned policy the graph's actions that policy "
-        "gives less than uniform probability; ours-supported-dr and darc-supported-dr, which add eq. 14's Δr only "
-        "where the target data hold the pair (φ(s), a) (docs/method.md)."
+        help="Comma-separated methods. The main ones: "
+        f"{', '.join(m for m in MAIN_METHODS if m != RECOMMENDED)} and {RECOMMENDED} (recommended). "
+        "`shiftrl methods` says what each is, `shiftrl methods --all` lists the ablations."
     ),
 ]
 SeedsOpt = Annotated[str, typer.Option(help="Comma-separated seeds (non-negative integers).")]
@@ -189,7 +192,7 @@ def gridworld(
     layouts: Annotated[str, typer.Option(help="Built-in layout pair: paper, detour, disjoint, maze, comb.")] = "paper",
     source_layout: Annotated[Path | None, typer.Option(help="Source layout file (with --target-layout).")] = None,
     target_layout: Annotated[Path | None, typer.Option(help="Target layout file (with --source-layout).")] = None,
-    methods: MethodsOpt = "source,target,darc,ours",
+    methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0,1,2,3,4",
     preset: GridPresetOpt = "paper",
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/gridworld"),
@@ -224,7 +227,7 @@ def gridworld(
 
 @app.command()
 def highway(
-    methods: MethodsOpt = "source,target,darc,ours",
+    methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0,1,2,3,4",
     preset: PresetOpt = "quick",
     out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/highway"),
@@ -283,7 +286,7 @@ def mujoco(
             "--shift joint_range:foot_joint=0.2. Without --shift, the target is the source.",
         ),
     ] = None,
-    methods: MethodsOpt = "source,target,darc,ours",
+    methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0,1,2,3,4",
     preset: Annotated[
         str, typer.Option(help="Budget preset: paper (the benchmark), quick (development, minutes a run), smoke.")
@@ -359,7 +362,7 @@ def transfer(
     initial_steps: Annotated[
         int | None, typer.Option(help="Initial target data: this many transitions of a uniformly random policy.")
     ] = None,
-    methods: MethodsOpt = "source,target,darc,ours",
+    methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0",
     preset: Annotated[
         str, typer.Option(help="Budget preset: default (TransferConfig's defaults), quick, smoke.")
@@ -590,33 +593,81 @@ def rerun(
     """Run one (method, seed) of a sweep again from its run file and check the record is byte-identical.
 
     The config and seed come from the file itself (not from today's presets), so the records committed under
-    docs/runs/ stay checkable. Exit status 0: identical; 1: the records differ (the first differing key is named).
+    docs/runs/ stay checkable. Exit status 0: identical; 1: the records differ (every differing field is listed
+    with its stored and fresh values, and whether the scores — final_score, each iteration's eval_return — agree).
     """
 
     def go() -> None:
         if not run_file.is_file():
             raise UserError(f"{run_file}: no such run file")
-        import json
-
+        from shiftrl.experiments.sweeps import record_differences, record_scores
         from shiftrl.experiments.sweeps import rerun as rerun_one
 
         stored, fresh = rerun_one(run_file)
         if json.dumps(stored, sort_keys=True) == json.dumps(fresh, sort_keys=True):
             typer.echo(f"{run_file.name}: identical record (final_score={fresh.get('final_score')})")
             return
-        from shiftrl.experiments.sweeps import record_mismatch
-
-        where, added = record_mismatch(stored, fresh)
-        if where is None:  # today's code records more metrics; every stored value is reproduced exactly
+        differences, added = record_differences(stored, fresh)
+        if not differences:  # today's code records more metrics; every stored value is reproduced exactly
             typer.echo(
                 f"{run_file.name}: every stored value reproduced exactly (final_score={fresh.get('final_score')}); "
                 f"today's record adds {', '.join(added)}"
             )
             return
-        typer.echo(f"{run_file.name}: records differ (first differing key: {where!r})", err=True)
+        typer.echo(f"{run_file.name}: records differ in {len(differences)} field(s):", err=True)
+        for d in differences:
+            typer.echo(f"  {d.path}: stored {_json_text(d.stored)}, fresh {_json_text(d.fresh)}", err=True)
+        if added:
+            typer.echo(f"  (today's record also adds {', '.join(added)})", err=True)
+        stored_scores, fresh_scores = record_scores(stored), record_scores(fresh)
+        scores = {key: (_json_text(stored_scores[key]), _json_text(fresh_scores[key])) for key in stored_scores}
+        if all(a == b for a, b in scores.values()):
+            shown = "; ".join(f"{key} {a}" for key, (a, _) in scores.items())
+            typer.echo(f"scores agree: {shown}", err=True)
+        else:
+            shown = "; ".join(f"{key} stored {a}, fresh {b}" for key, (a, b) in scores.items())
+            typer.echo(f"scores differ: {shown}", err=True)
         raise typer.Exit(1)
 
     _run_guarded(go)
+
+
+def _json_text(value: Any) -> str:
+    from shiftrl.experiments.sweeps import ABSENT
+
+    # The values as the run file spells them, so that 1 and 1.0 (which differ byte for byte) look different.
+    return "(absent)" if value is ABSENT else json.dumps(value, sort_keys=True)
+
+
+@app.command("methods")
+def methods_cmd(
+    all_: Annotated[bool, typer.Option("--all", help="Every registered method, the ablations too, grouped.")] = False,
+) -> None:
+    """The main methods, one line each: what it is and where it comes from; * marks the recommended one."""
+    import unicodedata
+
+    from shiftrl.transfer import METHOD_INFO, METHODS
+
+    def shown(text: str) -> int:  # the columns a terminal gives it: p̂'s accent is a character but takes none
+        return sum(not unicodedata.combining(c) for c in text)
+
+    names = list(METHODS) if all_ else list(MAIN_METHODS)
+    width = max(len(m) for m in names)
+    about = max(shown(METHOD_INFO[m].about) for m in names)
+    group = None
+    for name in names:
+        info = METHOD_INFO[name]
+        if all_ and info.group != group:
+            if group is not None:
+                typer.echo()
+            typer.echo(f"{info.group}:")
+            group = info.group
+        mark = "*" if name == RECOMMENDED else " "
+        padding = " " * (about - shown(info.about))
+        typer.echo(f"{mark} {name:<{width}}  {info.about}{padding}  {info.origin}")
+    typer.echo("\n* recommended: this project's current best candidate (shiftrl.transfer.RECOMMENDED).")
+    if not all_:
+        typer.echo("`shiftrl methods --all` lists every registered method, the ablations too.")
 
 
 @app.command("config")
