@@ -13,14 +13,41 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from _interrupt_fixtures import tethered_sleeper
+from _runner_fixtures import SLEEP_ENV
 from shiftrl._lifeline import Lifeline
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads processes from /proc")
+
+TESTS_DIR = Path(__file__).resolve().parent
+
+_SWEEP_SCRIPT = """
+import sys
+import threading
+
+sys.path.insert(0, {tests!r})
+from _runner_fixtures import FixtureConfig, noisy_run
+from shiftrl.experiments.runner import grid, run_sweep
+
+
+def sweep():
+    configs = [FixtureConfig(method="ours"), FixtureConfig(method="darc", offset=1.0)]
+    run_sweep(noisy_run, grid(configs, list(range({n_seeds}))), {out!r}, backend="local", workers=2, quiet=True)
+
+
+if __name__ == "__main__":
+    if {in_thread}:  # run_sweep may be called from any thread; the fork server then starts from that thread
+        worker = threading.Thread(target=sweep)
+        worker.start()
+        worker.join()
+    else:
+        sweep()
+"""
 
 
 def _group(pgid: int) -> dict[int, tuple[int, str]]:
@@ -56,6 +83,41 @@ def _kill_group(pgid: int) -> None:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def _start(args: list[str], **env: str) -> subprocess.Popen[bytes]:
+    return subprocess.Popen(
+        args,
+        env={**os.environ, **env},
+        process_group=0,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+
+
+def _wait_for(proc: subprocess.Popen[bytes], what: str, ready: Callable[[], bool], timeout: float = 60.0) -> None:
+    """Poll ``ready()`` until true; fail with the child's stderr if it exits first or takes too long."""
+    deadline = time.monotonic() + timeout
+    while not ready():
+        if proc.poll() is not None:
+            pytest.fail(f"exited before {what}: {proc.stderr.read().decode() if proc.stderr else ''}")
+        if time.monotonic() > deadline:
+            _kill_group(proc.pid)
+            pytest.fail(f"no {what} within {timeout} s")
+        time.sleep(0.05)
+
+
+def _sweep_processes(pgid: int) -> tuple[int | None, int | None, list[int]]:
+    """(fork server, resource tracker, the fork server's children: the pool workers) of a sweep's group."""
+    group = _group(pgid)
+    server = next((pid for pid, (_, cmd) in group.items() if "multiprocessing.forkserver" in cmd), None)
+    tracker = next((pid for pid, (_, cmd) in group.items() if "multiprocessing.resource_tracker" in cmd), None)
+    workers = [pid for pid, (ppid, _) in group.items() if server is not None and ppid == server]
+    return server, tracker, workers
+
+
+def _run_files(out: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in (out / "runs").glob("*.json")}
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -108,3 +170,66 @@ def test_a_cut_lifeline_ends_the_child(tmp_path: Path) -> None:
         if child.is_alive():
             child.kill()
         lifeline.close()
+
+
+def test_a_tied_fork_server_dies_with_its_starter_even_with_children_left() -> None:
+    # The fork server otherwise outlives its starter while any of its children does: here one that sleeps, ties
+    # to nothing, and so keeps the fork server's "alive" pipe open.
+    script = (
+        "import time\n"
+        "from multiprocessing import forkserver\n"
+        "from shiftrl.experiments.runner import _pool_context\n"
+        "ctx = _pool_context()\n"
+        "p = ctx.Process(target=time.sleep, args=(120,))\n"
+        "p.start()\n"
+        "print(forkserver._forkserver._forkserver_pid, p.pid, flush=True)\n"
+        "time.sleep(120)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], process_group=0, stdout=subprocess.PIPE)
+    try:
+        assert proc.stdout is not None
+        server, sleeper = map(int, proc.stdout.readline().split())
+        assert {server, sleeper} <= set(_group(proc.pid))
+        proc.kill()
+        proc.wait()
+        start = time.monotonic()
+        while server in _group(proc.pid) and time.monotonic() - start < 5:
+            time.sleep(0.05)
+        assert server not in _group(proc.pid), "the fork server outlived the process that started it"
+    finally:
+        _kill_group(proc.pid)
+
+
+def test_tie_fork_server_arms_nothing_outside_a_fork_server() -> None:
+    # Importing it anywhere else must not tie that process to its parent (prctl 2: PR_GET_PDEATHSIG, 0 = none).
+    code = (
+        "import ctypes, shiftrl._tie_fork_server; sig = ctypes.c_int(-1); "
+        "ctypes.CDLL(None).prctl(2, ctypes.byref(sig), 0, 0, 0); print(sig.value)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip() == "0"
+
+
+# --------------------------------------------------------------------------------------------------------
+# Whole sweeps
+# --------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("in_thread", [False, True], ids=["main-thread", "other-thread"])
+def test_sigkill_of_a_sweep_leaves_no_process(tmp_path: Path, in_thread: bool) -> None:
+    out = tmp_path / "out"
+    script = tmp_path / "sweep.py"
+    script.write_text(_SWEEP_SCRIPT.format(tests=str(TESTS_DIR), n_seeds=6, out=str(out), in_thread=in_thread))
+    proc = _start([sys.executable, str(script)], **{SLEEP_ENV: "0.3"})
+    try:
+        _wait_for(proc, "a finished run", lambda: len(_run_files(out)) >= 1)
+        server, tracker, workers = _sweep_processes(proc.pid)
+        assert server is not None and tracker is not None and len(workers) == 2, _group(proc.pid)
+        os.kill(proc.pid, signal.SIGKILL)  # the main process only: the others must notice it is gone
+        proc.wait()
+        elapsed, left = _gone_within(proc.pid, 10.0)
+        print(f"\nSIGKILL ({'other' if in_thread else 'main'} thread): no process left after {elapsed:.2f} s")
+        assert not left, f"alive {elapsed:.1f} s after the sweep's SIGKILL: {left}"
+        assert len(_run_files(out)) < 2 * 6, "the kill must land mid-sweep"
+    finally:
+        _kill_group(proc.pid)

@@ -21,6 +21,10 @@ to one thread, turns on deterministic torch algorithms and re-seeds the global R
 third-party code: results must not depend on which runs a worker executed before), so all backends give
 byte-identical records.
 
+Stopping: if this process dies without a word (SIGKILL, the OOM killer), its pool workers and fork server end
+with it (:mod:`shiftrl._lifeline`), and the resource tracker then exits on its own: nothing of the sweep is left
+running.
+
 Files beside the record: a ``run_fn`` may take an optional keyword argument ``artifacts``; it then receives a
 dict to fill with ``{name: bytes}`` (e.g. ``{"policy.pt": ...}``, the trained policy). Each is written atomically
 to ``OUT/runs/<run_id>.<name>`` *before* the run file, so a run file never points at a missing policy, and a run
@@ -57,10 +61,13 @@ import traceback
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import forkserver
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import IO, Any
 
 from shiftrl._io import atomic_write_bytes, atomic_write_text
+from shiftrl._lifeline import Lifeline, exit_with_owner, set_parent_death_signal
 from shiftrl.config import config_id, to_dict
 
 __all__ = [
@@ -150,8 +157,19 @@ _worker_queue: Any = None
 """Progress queue of a local-pool worker (set by its initializer); ``None`` elsewhere."""
 
 
+def _init_pool_worker(progress_queue: Any, lifeline: Connection) -> None:
+    """Local-pool worker initializer: end with the sweep, then :func:`_init_worker`."""
+    # Without these a SIGKILLed sweep leaves its workers blocked on the call queue forever (each holds a write end
+    # of it), and they keep the fork server and the resource tracker alive. The parent-death signal covers the
+    # fork server's death (which the main thread's end brings, see _pool_context); the lifeline covers the main
+    # process directly, on any system and whichever thread started the fork server.
+    set_parent_death_signal()
+    exit_with_owner(lifeline)
+    _init_worker(progress_queue)
+
+
 def _init_worker(progress_queue: Any) -> None:
-    """Local-pool worker initializer: single-threaded BLAS/torch before anything imports them."""
+    """Worker set-up (local pool and Ray): single-threaded BLAS/torch before anything imports them."""
     global _worker_queue
     _worker_queue = progress_queue
     for name in _THREAD_ENV:
@@ -592,17 +610,32 @@ def _run_inline(run_fn: RunFn, pending: Sequence[RunSpec], display: _Display, fi
         finish(spec, result, display)
 
 
+_PRELOAD = ["torch", "torch._inductor.config", "shiftrl.experiments.runner"]
+
+
 def _pool_context() -> Any:
     """``forkserver`` (torch preloaded once, workers fork from that clean server) where available, else spawn.
 
     Never plain ``fork``: forking a parent that has started torch/OpenMP threads can deadlock the child.
     The fork server itself has only imported torch — no thread pool has run — so forking it is safe.
+
+    Called from the main thread, this starts the fork server (unless one runs) with :mod:`shiftrl._tie_fork_server`
+    preloaded, so that the kernel kills it when this process ends (and with it the workers, whose parent it is).
+    Only then and only here: the parent-death signal follows the starting *thread*, and the main thread's end is
+    the process's; a fork server started later, by another thread, is left untied and ends by the lifelines.
     """
-    if "forkserver" in mp.get_all_start_methods():
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["torch", "torch._inductor.config", "shiftrl.experiments.runner"])
-        return ctx
-    return mp.get_context("spawn")
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    ctx = mp.get_context("forkserver")
+    if threading.current_thread() is threading.main_thread():
+        ctx.set_forkserver_preload([*_PRELOAD, "shiftrl._tie_fork_server"])
+        try:
+            forkserver.ensure_running()
+        finally:
+            ctx.set_forkserver_preload(_PRELOAD)
+    else:
+        ctx.set_forkserver_preload(_PRELOAD)
+    return ctx
 
 
 def _run_local(
@@ -612,6 +645,7 @@ def _run_local(
     ctx = _pool_context()
     with_progress = display.rich and _accepts(run_fn, "progress")
     progress_queue = ctx.Queue() if with_progress else None
+    lifeline = Lifeline(ctx)
     stop = threading.Event()
 
     def drain() -> None:
@@ -628,7 +662,10 @@ def _run_local(
         drainer.start()
     try:
         with ProcessPoolExecutor(
-            max_workers=n_workers, mp_context=ctx, initializer=_init_worker, initargs=(progress_queue,)
+            max_workers=n_workers,
+            mp_context=ctx,
+            initializer=_init_pool_worker,
+            initargs=(progress_queue, lifeline.reader),
         ) as pool:
             futures: dict[Future[dict[str, Any]], RunSpec] = {
                 pool.submit(_pool_task, run_fn, spec.config, spec.seed, spec.run_id, with_progress): spec
@@ -660,6 +697,7 @@ def _run_local(
         if progress_queue is not None:
             progress_queue.close()
             progress_queue.join_thread()
+        lifeline.close()  # last: a worker still tied to it would be killed
 
 
 def _run_ray(
