@@ -7,6 +7,7 @@ keep that process group. A SIGKILL goes to the main process only — the others 
 
 from __future__ import annotations
 
+import io
 import multiprocessing as mp
 import os
 import signal
@@ -19,12 +20,14 @@ from pathlib import Path
 import pytest
 
 from _interrupt_fixtures import tethered_sleeper
-from _runner_fixtures import SLEEP_ENV
+from _runner_fixtures import SLEEP_ENV, FixtureConfig, noisy_run
 from shiftrl._lifeline import Lifeline
+from shiftrl.experiments.runner import grid, run_sweep
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads processes from /proc")
 
 TESTS_DIR = Path(__file__).resolve().parent
+CONFIGS = [FixtureConfig(method="ours"), FixtureConfig(method="darc", offset=1.0)]
 
 _SWEEP_SCRIPT = """
 import sys
@@ -41,12 +44,15 @@ def sweep():
 
 
 if __name__ == "__main__":
-    if {in_thread}:  # run_sweep may be called from any thread; the fork server then starts from that thread
-        worker = threading.Thread(target=sweep)
-        worker.start()
-        worker.join()
-    else:
-        sweep()
+    try:
+        if {in_thread}:  # run_sweep may be called from any thread; the fork server then starts from that thread
+            worker = threading.Thread(target=sweep)
+            worker.start()
+            worker.join()
+        else:
+            sweep()
+    except KeyboardInterrupt:
+        sys.exit(130)
 """
 
 
@@ -233,3 +239,48 @@ def test_sigkill_of_a_sweep_leaves_no_process(tmp_path: Path, in_thread: bool) -
         assert len(_run_files(out)) < 2 * 6, "the kill must land mid-sweep"
     finally:
         _kill_group(proc.pid)
+
+
+def test_ctrl_c_stops_a_sweep_keeps_its_runs_and_a_resume_gives_the_same_results(tmp_path: Path) -> None:
+    n_seeds = 4
+    specs = grid(CONFIGS, list(range(n_seeds)))
+    reference = tmp_path / "reference"
+    run_sweep(noisy_run, specs, reference, backend="inline", stream=io.StringIO())
+
+    out = tmp_path / "out"
+    script = tmp_path / "sweep.py"
+    script.write_text(_SWEEP_SCRIPT.format(tests=str(TESTS_DIR), n_seeds=n_seeds, out=str(out), in_thread=False))
+    # 3 iterations of 2 s: the runs in progress have seconds to go when the interrupt lands, so waiting shows.
+    proc = _start([sys.executable, str(script)], **{SLEEP_ENV: "2"})
+    try:
+        _wait_for(proc, "a finished run", lambda: len(_run_files(out)) >= 1)
+        _, _, workers = _sweep_processes(proc.pid)
+        assert len(workers) == 2
+        before = _run_files(out)
+        start = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: every process of the group gets it
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pytest.fail("the sweep was still running 10 s after SIGINT")
+        stopped = time.monotonic() - start
+        elapsed, left = _gone_within(proc.pid, 5.0)
+        print(f"\nSIGINT: main exited after {stopped:.2f} s, no process left after {stopped + elapsed:.2f} s")
+        assert not left, f"alive {stopped + elapsed:.1f} s after SIGINT: {left}"
+        assert proc.returncode == 130
+        assert stopped < 3, f"took {stopped:.1f} s to stop: it waited for the running runs"
+        stderr = proc.stderr.read().decode() if proc.stderr else ""
+        assert "Traceback" not in stderr, stderr
+    finally:
+        _kill_group(proc.pid)
+
+    after = _run_files(out)
+    assert len(after) < len(specs), "the interrupt must land mid-sweep"
+    assert all(after.get(name) == data for name, data in before.items()), "a finished run was lost or changed"
+    assert not list((out / "runs").glob(".*.tmp"))
+    new: list[str] = []
+    run_sweep(
+        noisy_run, specs, out, backend="inline", stream=io.StringIO(), on_record=lambda s, r: new.append(s.run_id)
+    )
+    assert sorted(new) == sorted(s.run_id for s in specs if f"{s.run_id}.json" not in after)
+    assert (out / "results.json").read_bytes() == (reference / "results.json").read_bytes()

@@ -21,9 +21,11 @@ to one thread, turns on deterministic torch algorithms and re-seeds the global R
 third-party code: results must not depend on which runs a worker executed before), so all backends give
 byte-identical records.
 
-Stopping: if this process dies without a word (SIGKILL, the OOM killer), its pool workers and fork server end
-with it (:mod:`shiftrl._lifeline`), and the resource tracker then exits on its own: nothing of the sweep is left
-running.
+Stopping: Ctrl-C (SIGINT, to this process or its whole process group) stops a ``local`` sweep at once — queued runs
+are cancelled, running ones are ended and lost, finished ones are on disk — and KeyboardInterrupt propagates;
+pool workers ignore SIGINT and leave that to this process. If this process dies without a word (SIGKILL, the OOM
+killer), its pool workers and fork server end with it (:mod:`shiftrl._lifeline`), and the resource tracker then
+exits on its own: nothing of the sweep is left running.
 
 Files beside the record: a ``run_fn`` may take an optional keyword argument ``artifacts``; it then receives a
 dict to fill with ``{name: bytes}`` (e.g. ``{"policy.pt": ...}``, the trained policy). Each is written atomically
@@ -54,6 +56,7 @@ import multiprocessing as mp
 import os
 import queue
 import re
+import signal
 import sys
 import threading
 import time
@@ -158,7 +161,10 @@ _worker_queue: Any = None
 
 
 def _init_pool_worker(progress_queue: Any, lifeline: Connection) -> None:
-    """Local-pool worker initializer: end with the sweep, then :func:`_init_worker`."""
+    """Local-pool worker initializer: end with the sweep, leave Ctrl-C to it, then :func:`_init_worker`."""
+    # A terminal's Ctrl-C reaches every process of the group. The main process stops the pool itself; a worker
+    # raising KeyboardInterrupt would print a traceback, or hand the exception back and start the next queued run.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Without these a SIGKILLed sweep leaves its workers blocked on the call queue forever (each holds a write end
     # of it), and they keep the fork server and the resource tracker alive. The parent-death signal covers the
     # fork server's death (which the main thread's end brings, see _pool_context); the lifeline covers the main
@@ -660,36 +666,40 @@ def _run_local(
     drainer = threading.Thread(target=drain, daemon=True) if with_progress else None
     if drainer is not None:
         drainer.start()
+    pool: ProcessPoolExecutor | None = None
     try:
-        with ProcessPoolExecutor(
+        pool = ProcessPoolExecutor(
             max_workers=n_workers,
             mp_context=ctx,
             initializer=_init_pool_worker,
             initargs=(progress_queue, lifeline.reader),
-        ) as pool:
-            futures: dict[Future[dict[str, Any]], RunSpec] = {
-                pool.submit(_pool_task, run_fn, spec.config, spec.seed, spec.run_id, with_progress): spec
-                for spec in pending
-            }
-            not_done = set(futures)
-            order = {spec.run_id: i for i, spec in enumerate(pending)}
-            try:
-                while not_done:
-                    done, not_done = wait(not_done, return_when=FIRST_COMPLETED)
-                    # Finish in spec order within a batch so logs and callbacks are reproducible.
-                    for fut in sorted(done, key=lambda f: order[futures[f].run_id]):
-                        try:
-                            result = fut.result()
-                        except BrokenProcessPool:
-                            raise SweepError(
-                                f"a worker process died while running {futures[fut].run_id} "
-                                "(killed or out of memory); finished runs are saved, rerun to resume"
-                            ) from None
-                        finish(futures[fut], result, display)
-            except BaseException:
-                for fut in not_done:
-                    fut.cancel()
-                raise
+        )
+        futures: dict[Future[dict[str, Any]], RunSpec] = {
+            pool.submit(_pool_task, run_fn, spec.config, spec.seed, spec.run_id, with_progress): spec
+            for spec in pending
+        }
+        not_done = set(futures)
+        order = {spec.run_id: i for i, spec in enumerate(pending)}
+        while not_done:
+            done, not_done = wait(not_done, return_when=FIRST_COMPLETED)
+            # Finish in spec order within a batch so logs and callbacks are reproducible.
+            for fut in sorted(done, key=lambda f: order[futures[f].run_id]):
+                try:
+                    result = fut.result()
+                except BrokenProcessPool:
+                    raise SweepError(
+                        f"a worker process died while running {futures[fut].run_id} "
+                        "(killed or out of memory); finished runs are saved, rerun to resume"
+                    ) from None
+                finish(futures[fut], result, display)
+        pool.shutdown(wait=True)
+    except BaseException:
+        # Ctrl-C, a dead worker or a failing callback: what still runs would be lost anyway, so end it now
+        # instead of waiting (the executor's own shutdown waits for every running and queued run).
+        if pool is not None:
+            with _sigint_ignored():
+                _stop_now(pool)
+        raise
     finally:
         stop.set()
         if drainer is not None:
@@ -698,6 +708,43 @@ def _run_local(
             progress_queue.close()
             progress_queue.join_thread()
         lifeline.close()  # last: a worker still tied to it would be killed
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """A second Ctrl-C must not interrupt the clean-up the first one started (main thread only: signals are
+    handled there, and only there can the handler be changed)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _stop_now(pool: ProcessPoolExecutor) -> None:
+    """Cancel the queued runs, end the running ones (SIGTERM, then SIGKILL) and reap the pool's processes."""
+    # Python 3.11's executor cannot stop running work (3.14 adds terminate_workers): take its processes and
+    # manager thread before shutdown() forgets them.
+    processes: list[Any] = list((getattr(pool, "_processes", None) or {}).values())
+    manager: threading.Thread | None = getattr(pool, "_executor_manager_thread", None)
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        with contextlib.suppress(OSError, ValueError):  # already gone, or already reaped and closed
+            proc.terminate()
+    deadline = time.monotonic() + 2.0
+    for proc in processes:
+        with contextlib.suppress(ValueError):
+            proc.join(timeout=max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():  # SIGTERM handled or blocked by the run function
+                proc.kill()
+                proc.join(timeout=1.0)
+    # Once its workers are gone the manager thread marks the running futures failed and exits; joining it here
+    # keeps that from happening at interpreter exit.
+    if manager is not None:
+        manager.join(timeout=2.0)
 
 
 def _run_ray(
