@@ -241,6 +241,34 @@ def test_sigkill_of_a_sweep_leaves_no_process(tmp_path: Path, in_thread: bool) -
         _kill_group(proc.pid)
 
 
+# fork: the workers inherit the lifeline's write end and must close it; the others are passed the read end only.
+@pytest.mark.parametrize("context", ["forkserver", "spawn", "fork"])
+def test_sigkill_of_an_envpool_owner_leaves_no_worker(tmp_path: Path, context: str) -> None:
+    marker = tmp_path / "collecting"
+    script = (
+        "import sys\n"
+        "import numpy as np\n"
+        f"sys.path.insert(0, {str(TESTS_DIR)!r})\n"
+        "from _interrupt_fixtures import SlowPolicy\n"
+        "from shiftrl.data import collect\n"
+        "from shiftrl.envs.pool import EnvPool\n"
+        "kwargs = {'layout': 'paper:target', 'max_steps': 30}\n"
+        f"pool = EnvPool('shiftrl/GridWorld-v0', 2, seed=0, env_kwargs=kwargs, context={context!r})\n"
+        f"collect(pool, SlowPolicy(0.01, {str(marker)!r}), 1_000_000, np.random.default_rng(0))\n"
+    )
+    proc = _start([sys.executable, "-c", script])
+    try:
+        # Both workers inside the collect: idle ones would see their request pipe close and leave anyway.
+        _wait_for(proc, "two collecting workers", lambda: len(list(tmp_path.glob("collecting.*"))) == 2)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        elapsed, left = _gone_within(proc.pid, 10.0)
+        print(f"\nSIGKILL of an EnvPool owner ({context}): no process left after {elapsed:.2f} s")
+        assert not left, f"alive {elapsed:.1f} s after the owner's SIGKILL: {left}"
+    finally:
+        _kill_group(proc.pid)
+
+
 def test_ctrl_c_stops_a_sweep_keeps_its_runs_and_a_resume_gives_the_same_results(tmp_path: Path) -> None:
     n_seeds = 4
     specs = grid(CONFIGS, list(range(n_seeds)))

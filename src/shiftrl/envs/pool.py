@@ -34,6 +34,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from shiftrl._lifeline import Lifeline, exit_with_owner
 from shiftrl.data.collect import Policy, ReseedablePolicy, collect
 from shiftrl.data.dataset import TransitionDataset
 from shiftrl.envs.vector import _check_copies_args, _make_seeded_env
@@ -51,8 +52,19 @@ def _quotas(total: int, n: int) -> np.ndarray:
     return np.full(n, total // n, dtype=np.int64) + (np.arange(n) < total % n)
 
 
-def _worker(conn: Connection, env_id: str, env_kwargs: dict[str, Any], seed: int) -> None:
+def _worker(
+    conn: Connection,
+    lifeline: Connection,
+    inherited_writer_fd: int | None,
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    seed: int,
+) -> None:
     """Worker loop: build the environment once, then serve ``collect`` / ``evaluate`` requests until ``close``."""
+    # A worker busy with a request would otherwise notice its owner's death only when it tries to answer, after
+    # the whole quota. The lifeline follows the owner process; the parent-death signal would follow the parent
+    # (a fork server, which lives as long as its children do, or one thread of the owner).
+    exit_with_owner(lifeline, inherited_writer_fd)
     env = _make_seeded_env(env_id, env_kwargs, seed)
     try:
         while True:
@@ -94,7 +106,8 @@ class EnvPool:
     Pass it wherever :func:`~shiftrl.data.collect` or :func:`~shiftrl.evaluation.evaluate` take an environment:
     ``collect`` splits ``n_steps`` and ``evaluate`` splits ``n_episodes`` over the workers (shares differ by at most
     one), and each worker runs its share independently with a pickled copy of the policy (see the module
-    docstring for what that changes). Use as a context manager, or call :meth:`close`, to stop the workers.
+    docstring for what that changes). Use as a context manager, or call :meth:`close`, to stop the workers. If the
+    process that made the pool dies without closing it (even by SIGKILL), the workers end too, busy or not.
 
     Args:
         env_id: a registered Gymnasium id (shiftrl's ids are registered in every worker).
@@ -129,10 +142,17 @@ class EnvPool:
         ctx: Any = mp.get_context(context)  # typeshed: BaseContext lacks Process (the concrete contexts have it)
         self._conns: list[Connection] = []
         self._procs: list[Any] = []
+        self._lifeline = Lifeline(ctx)
+        # A forked child inherits the write end too and must close its copy; other start methods pass only the
+        # read end.
+        writer_fd = self._lifeline.writer_fd if ctx.get_start_method() == "fork" else None
         for i in range(n_workers):
             parent, child = ctx.Pipe()
             proc = ctx.Process(
-                target=_worker, args=(child, env_id, dict(env_kwargs or {}), seed + i), daemon=True, name=f"EnvPool-{i}"
+                target=_worker,
+                args=(child, self._lifeline.reader, writer_fd, env_id, dict(env_kwargs or {}), seed + i),
+                daemon=True,
+                name=f"EnvPool-{i}",
             )
             proc.start()
             child.close()
@@ -246,6 +266,7 @@ class EnvPool:
                 proc.join(timeout=1.0)
         for conn in self._conns:
             conn.close()
+        self._lifeline.close()  # after the joins: it would kill a worker still shutting down
 
     def __enter__(self) -> EnvPool:
         return self
