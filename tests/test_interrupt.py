@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import multiprocessing as mp
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -312,3 +313,49 @@ def test_ctrl_c_stops_a_sweep_keeps_its_runs_and_a_resume_gives_the_same_results
     )
     assert sorted(new) == sorted(s.run_id for s in specs if f"{s.run_id}.json" not in after)
     assert (out / "results.json").read_bytes() == (reference / "results.json").read_bytes()
+
+
+def test_ctrl_c_stops_a_cli_sweep_with_a_resume_line(tmp_path: Path) -> None:
+    out = tmp_path / "gw"
+    exe = Path(sys.executable).with_name("shiftrl")
+    seeds = ",".join(str(s) for s in range(8))
+    args = [str(exe), "gridworld", "--preset", "smoke", "--methods", "target", "--seeds", seeds, "--out", str(out)]
+    proc = _start([*args, "--workers", "2", "--quiet"])
+    try:
+        _wait_for(proc, "a finished run", lambda: len(_run_files(out)) >= 1)
+        before = _run_files(out)
+        start = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pytest.fail("the sweep was still running 10 s after SIGINT")
+        stopped = time.monotonic() - start
+        elapsed, left = _gone_within(proc.pid, 5.0)
+        print(f"\nSIGINT (CLI): main exited after {stopped:.2f} s, no process left after {stopped + elapsed:.2f} s")
+        assert not left, f"alive {stopped + elapsed:.1f} s after SIGINT: {left}"
+        assert proc.returncode == 130
+        assert stopped < 3, f"took {stopped:.1f} s to stop"
+        stderr = proc.stderr.read().decode() if proc.stderr else ""
+    finally:
+        _kill_group(proc.pid)
+    # One line, no traceback, and the command to run again (as typed, with its arguments).
+    assert stderr.count("\n") == 1 and "Traceback" not in stderr, stderr
+    assert "interrupted" in stderr and stderr.rstrip().endswith(shlex.join([*args[1:], "--workers", "2", "--quiet"]))
+    after = _run_files(out)
+    assert len(after) < 8 and all(after.get(name) == data for name, data in before.items())
+
+
+def test_the_resume_line_names_the_program_as_it_was_started(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from shiftrl import cli
+
+    program = tmp_path / "shiftrl"
+    program.write_text("#!/bin/sh\n")
+    program.chmod(0o755)
+    monkeypatch.setattr(sys, "argv", [str(program), "gridworld"])
+    monkeypatch.setenv("PATH", str(tmp_path))
+    assert cli._program() == ["shiftrl"]  # the name finds this very program
+    monkeypatch.setenv("PATH", str(tmp_path / "elsewhere"))
+    assert cli._program() == [str(program)]
+    monkeypatch.setattr(sys, "argv", [str(Path(cli.__file__)), "gridworld"])  # python -m shiftrl.cli
+    assert cli._program() == [sys.executable, "-m", "shiftrl.cli"]

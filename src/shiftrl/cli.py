@@ -6,6 +6,10 @@ Errors a user can fix (bad values, bad files, bad layouts) print one line and ex
 from __future__ import annotations
 
 import json
+import os
+import shlex
+import shutil
+import sys
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -124,7 +128,9 @@ def _run_guarded(fn: Any, *args: Any, **kwargs: Any) -> Any:
         typer.echo(f"shiftrl: {exc}", err=True)
         raise typer.Exit(1) from None
     except KeyboardInterrupt:
-        typer.echo("shiftrl: interrupted; finished runs are saved, rerun the same command to resume", err=True)
+        # One line that says how to go on; resuming means typing the same command, so print it.
+        again = "rerun the same command" if _command_line is None else shlex.join(_command_line)
+        typer.echo(f"shiftrl: interrupted; finished runs are saved, to resume: {again}", err=True)
         raise typer.Exit(130) from None
 
 
@@ -571,9 +577,29 @@ def _read_text(path: Path, flag: str) -> str:
         raise UserError(f"{flag}: {path}: cannot read a layout ({type(exc).__name__})") from None
 
 
+_command_line: list[str] | None = None
+"""The command as typed, set by :func:`main` (``None`` when the app is called otherwise, e.g. by a test runner)."""
+
+
 def main() -> None:
     """Console entry point (``shiftrl``)."""
+    global _command_line
+    _command_line = [*_program(), *sys.argv[1:]]
     app(prog_name="shiftrl")
+
+
+def _program() -> list[str]:
+    """How this program was started: ``shiftrl`` when that name finds it on the PATH, else its path, or
+    ``python -m shiftrl.cli`` (this interpreter) for the module."""
+    if sys.argv[0].endswith(".py"):
+        return [sys.executable, "-m", "shiftrl.cli"]
+    found = shutil.which("shiftrl")
+    try:
+        if found is not None and os.path.samefile(found, sys.argv[0]):
+            return ["shiftrl"]
+    except OSError:  # argv[0] names no file
+        pass
+    return [sys.argv[0]]
 
 
 if __name__ == "__main__":  # pragma: no cover
