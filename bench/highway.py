@@ -3,10 +3,10 @@
     .venv/bin/python bench/highway.py [--steps 3000] [--n-envs 2] [--rounds 3] [--env-id shiftrl/Highway-cityway-v0]
 
 In one process the bench compares, in interleaved rounds (so that load from other processes hits all alike),
-highway-env's stock traffic simulation (``fast_simulation: False``: the code path of every earlier session) with
-shiftrl's exact fast one (:class:`shiftrl.envs.highway.FastRoad` & co., the default; bit-identical output), both with
-the FastKinematicObservation, and the fully stock env (stock simulation, pandas Kinematics observation) for
-reference. Ratios are taken within each round (CPU time per step) and the median is reported.
+highway-env's stock traffic simulation (``fast_simulation: False``: the code path of every record before
+``3bcb1fd``) with shiftrl's exact fast one (:class:`shiftrl.envs.highway.FastRoad` & co., the default; bit-identical
+output), both with the FastKinematicObservation, and the fully stock env (stock simulation, pandas Kinematics
+observation) for reference. Ratios are taken within each round (CPU time per step) and the median is reported.
 
 The parallel figure is :class:`shiftrl.envs.pool.EnvPool` (what ``HighwayConfig.n_envs > 1`` uses): each worker
 collects its share of the steps independently through :func:`shiftrl.data.collect`. For comparison the bench also
@@ -123,7 +123,7 @@ def main() -> None:
 
     configs = {
         "stock": {"fast_simulation": False, "fast_observation": False},  # highway-env all the way (pandas)
-        "stock_sim": {"fast_simulation": False, "fast_observation": True},  # earlier sessions' default
+        "stock_sim": {"fast_simulation": False, "fast_observation": True},  # the default before 3bcb1fd
         "fast_sim": {"fast_simulation": True, "fast_observation": True},  # the default now
     }
     rates: dict[str, list[float]] = {name: [] for name in configs}

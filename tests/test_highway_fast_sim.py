@@ -1,7 +1,8 @@
 """The fast highway simulation (FastRoad, FastRoadNetwork, FastIDMVehicle) is bit-identical to highway-env's stock code.
 
-Run records are compared byte for byte across sessions, so "close" is not good enough: every comparison here is
-exact (bytes of float arrays, ``repr`` of scalars, identity of chosen neighbours).
+Run records are compared byte for byte with the committed ones (made with the stock simulation), so "close" is not
+good enough: every comparison here is exact (bytes of float arrays, ``repr`` of scalars, identity of chosen
+neighbours).
 """
 
 from __future__ import annotations

@@ -163,11 +163,11 @@ def test_resume_after_sigkill_gives_identical_results(tmp_path: Path) -> None:
     script = tmp_path / "sweep.py"
     script.write_text(_SWEEP_SCRIPT.format(tests=str(TESTS_DIR), n_seeds=n_seeds, out=str(out)), encoding="utf-8")
     env = {**os.environ, SLEEP_ENV: "0.1"}
-    # Own session: the SIGKILL reaches the sweep and its pool workers, as a crash or `kill -9` would.
+    # Own process group: the SIGKILL reaches the sweep and its pool workers, as a crash or `kill -9` would.
     proc = subprocess.Popen(
         [sys.executable, str(script)],
         env=env,
-        start_new_session=True,
+        process_group=0,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )

@@ -2,9 +2,10 @@
 
 Eq. 14 as printed (``DomainClassifier.delta_reward``) is unbounded: where a *single state* reveals the domain —
 highway's Kinematics shows the other vehicles' speeds — both classifiers separate the domains perfectly and Δr is
-several nats per step against rewards in [0, 1] (docs/results_highway.md). On relabelled source data, ending an
-episode early then becomes the learner's best response, and the absolute threshold η of Algorithm 1 line 7 keeps
-no source transition at all. This module holds the bounded alternatives, each one pure function:
+several nats per step against rewards in [0, 1] (docs/method.md, "Bounded uses of the classifiers"). On relabelled
+source data, ending an episode early then becomes the learner's best response, and the absolute threshold η of
+Algorithm 1 line 7 keeps no source transition at all. This module holds the bounded alternatives, each one pure
+function:
 
 * :func:`top_fraction_mask` — keep the top ξ of the source transitions by a classifier score and leave the rest
   out of the learner's data (IGDF, Wen et al., ICML 2024, keeps the top ξ = 50 % by its contrastive score).
@@ -28,10 +29,10 @@ constant Δr to no change at all, and keep the *ordering* of Δr (which transiti
 Why a support gate: eq. 3 is ``log p_target(s'|s,a) − log p_source(s'|s,a)``; at a pair (s, a) the target data
 never took, nothing about p_target(·|s,a) has been observed, and eq. 14's classifiers extrapolate. On the large
 layout ``comb`` 62% of the source transitions sit at such pairs, with a mean Δr of −2.2 against −0.4 on the
-supported ones (seed 0, final classifiers; docs/results.md, Session 12) — though the dynamics there are the same
-in both domains. The gate reads an unobserved pair as "no evidence of a shift" (Δr = 0, the source's own reward):
-the source's knowledge is kept where nothing contradicts it, and the collection that later visits the pair turns
-the correction on.
+supported ones (seed 0, final classifiers; docs/method.md, "Δr only where the target data identify it") —
+though the dynamics there are the same in both domains. The gate reads an unobserved pair as "no evidence of a
+shift" (Δr = 0, the source's own reward): the source's knowledge is kept where nothing contradicts it, and the
+collection that later visits the pair turns the correction on.
 
 The functions know nothing of datasets or classifiers: :mod:`shiftrl.transfer` feeds them arrays.
 """

@@ -106,8 +106,8 @@ class MethodSpec:
 DEFER_EVIDENCE = 5
 """``GraphConfig.min_evidence`` of ``ours-filtered-defer``: the graph acts only on greedy pairs whose p̂ rests on
 at least 5 transitions. Chosen on the quick highway preset (seed 0's collection: greedy pairs with fewer crashed
-3–5 times as often per step as the rest) and checked on the gridworld paper layout (docs/results_highway.md,
-Session 6); a count, so the same value serves both experiments."""
+3–5 times as often per step as the rest) and checked on the gridworld paper layout (docs/method.md,
+"Deferring thin greedy choices"); a count, so the same value serves both experiments."""
 
 
 SUPPORT = 1.0
@@ -244,7 +244,7 @@ class TransferConfig:
     interim_eval_episodes: int | None = None
     """Evaluation episodes after iterations 0 … K−1 (None: ``eval_episodes``). Fewer make the learning curves
     noisier and leave the final score as it is; in highway's paper preset the 11 × 100 evaluation episodes were
-    45% of a run's time (docs/results_highway.md)."""
+    45% of a run's time (docs/results.md)."""
     collision_key: str = "collision"
     """Info key counted as a collision (``collision`` in the gridworld, ``crashed`` in highway-env; empty: the
     environment reports none, and every collision count is 0)."""

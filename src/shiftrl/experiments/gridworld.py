@@ -279,27 +279,27 @@ transitions got Δr > 0.1 with the symmetric clip, and DARC's final policy oscil
 GRID_AWAC = AWACConfig(hidden_sizes=(64, 64), lam=1.0, tabular_inputs=True)
 """AWAC for the gridworld, the learner of every method of the AWAC presets: 2×64 networks and temperature λ = 1,
 with the one-hot cells evaluated by lookup (``tabular_inputs``: the same networks and gradients up to float
-rounding; 1.32–1.36× as many updates per second, bench/tabular.py; Session 14).
+rounding; 1.32–1.36× as many updates per second, bench/tabular.py; docs/results.md, "make bench").
 
 The paper names AWAC and no temperature (d3rlpy's AWAC default is λ = 1, CORL's 0.1). λ = 1 replaces
 :class:`~shiftrl.learners.AWACConfig`'s 0.1 here, decided on every shipped layout with source, target, darc,
-``ours`` and ``ours-supported-dr`` (docs/results.md, Session 13; the ablations on ``maze`` only): at 0.1 AWAC
-learns the large layout ``comb``'s route and loses it again with more updates, at 1 it keeps it (``ours`` 1 → 4
-of 5 seeds at the optimum). On ``paper``, ``maze``, ``detour`` and ``disjoint`` ``ours``' scores and collisions
-are unchanged, and so are the baselines' scores but darc's on ``maze`` (−4.4 against −3.6, within the CI). The
-cost: target and darc, which collect by sampling their policy, collide 1.4–7.4 times as often there, because at
-λ = 1 that policy stays close to the data's mostly random actions. ``--set transfer.awac.lam=0.1`` gives the
-previous default.
+``ours`` and ``ours-supported-dr`` (docs/method.md, "AWAC's temperature on the gridworld"; the ablations on ``maze``
+only): at 0.1 AWAC learns the large layout ``comb``'s route and loses it again with more updates, at 1 it keeps it
+(``ours`` 1 → 4 of 5 seeds at the optimum). On ``paper``, ``maze``, ``detour`` and ``disjoint`` ``ours``' scores and
+collisions are unchanged, and so are the baselines' scores but darc's on ``maze`` (−4.4 against −3.6, within the
+CI). The cost: target and darc, which collect by sampling their policy, collide 1.4–7.4 times as often there,
+because at λ = 1 that policy stays close to the data's mostly random actions. ``--set transfer.awac.lam=0.1`` gives
+the previous default.
 """
 
 GRID_IQL = IQLConfig(hidden_sizes=(64, 64))
 """IQL at its own defaults (τ = 0.7, β = 3) on the presets' 2×64 networks: the learner of the ``paper-iql`` preset.
 
-A named choice, not the default: the presets keep the paper's AWAC. Measured side by side in docs/results.md,
-Session 11 — on ``comb`` ``ours-filtered-supported`` reaches the optimum in 5 of 5 seeds with IQL (3 with AWAC),
-but darc and ``ours``, whose learners see every source transition with r + Δr, do worse with it (darc on ``maze``
-0 of 5 against 3 of 5, on ``paper`` −15.7 against 7.5), and on the development layouts IQL improves no method; so
-it does not become the default.
+A named choice, not the default: the presets keep the paper's AWAC. Measured side by side (docs/method.md, "IQL as
+a named choice of learner") — on ``comb`` ``ours-filtered-supported`` reaches the optimum in 5 of 5 seeds with IQL
+(3 with AWAC), but darc and ``ours``, whose learners see every source transition with r + Δr, do worse with it
+(darc on ``maze`` 0 of 5 against 3 of 5, on ``paper`` −15.7 against 7.5), and on the development layouts IQL
+improves no method; so it does not become the default.
 """
 
 
@@ -313,8 +313,9 @@ def _preset(**transfer: Any) -> TransferConfig:
     transfer.setdefault("initial_learner_steps", 3000)
     transfer.setdefault("learner_steps_per_iteration", 1000)
     # One evaluation episode: the gridworld's dynamics and start are deterministic and the evaluated policy is
-    # greedy, so every episode repeats the first one exactly (each of the 1,540 evaluation rows of the Session 13
-    # records has a return std of 0); nine more copies only cost time — a failing policy's episode is 500 steps.
+    # greedy, so every episode repeats the first one exactly (each of the 1,540 evaluation rows of the records
+    # committed in da4e795 has a return std of 0); nine more copies only cost time — a failing policy's episode is
+    # 500 steps.
     transfer.setdefault("eval_episodes", 1)
     return TransferConfig(**transfer)
 

@@ -526,7 +526,7 @@ PRESETS: dict[str, HighwayConfig] = {
 """``paper`` (§5.2 budgets; one run takes 6–9 min on a core, so source, target, darc, ours and ours-filtered × 5
 seeds take about 1 h 50 min on 2 cores, the shared 100k-step SAC run included), ``quick`` (the same shape,
 smaller: a run takes ~3 min) and ``smoke`` (CLI tests: 4-second episodes, tiny networks). Measured in
-docs/results_highway.md."""
+docs/results.md."""
 
 
 # -------------------------------------------------------------------------------------------------- report

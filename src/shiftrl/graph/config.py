@@ -35,7 +35,8 @@ class GraphConfig:
     to walk back into rarely visited but fully known places — on the ``comb`` layout, dead-end teeth near S — and
     at ``α·√(ΣN)/(1 + N)`` ≈ 3.3/(1 + N) per step with 110k transitions it outweighs the −0.1 step cost and every
     untried action (``ours`` at α = 0.01 never got past column 25 of 33 on seed 0; with no bonus the graph tried
-    every reachable pair in two iterations and found the goal; docs/results.md, Session 10)."""
+    every reachable pair in two iterations and found the goal; docs/method.md, "No count bonus where p̂ has no
+    noise")."""
 
     gamma: float = 0.99
     """Discount γ of the graph's value iteration (eq. 8); strictly below 1 so cycles converge."""
@@ -77,18 +78,18 @@ class GraphConfig:
     happened to end well (an action tried twice without a crash beats one tried fifty times with one), and on a
     coarse φ those few samples come from other situations merged into the vertex (highway quick, seed 0: greedy
     pairs with N < 5 crashed 1.4–1.9% of the steps, the others 0.4%, the learned policy 0.3%;
-    docs/results_highway.md, Session 6). Value iteration is unchanged; only who acts changes. An untried action
-    chosen through untried_value is exempt: that is a deliberate try, not a noisy estimate."""
+    docs/method.md, "Deferring thin greedy choices"). Value iteration is unchanged; only who acts changes. An
+    untried action chosen through untried_value is exempt: that is a deliberate try, not a noisy estimate."""
 
     min_evidence_when: Literal["always", "stochastic"] = "always"
-    """When ``min_evidence`` applies. ``"always"`` (the default; Session 6's ``ours-filtered-defer``). ``"stochastic"``:
+    """When ``min_evidence`` applies. ``"always"`` (the default; ``ours-filtered-defer``). ``"stochastic"``:
     only while the graph's dynamics look stochastic, i.e. p̂ (eq. 6, as the graph uses it) gives at least one pair
     two or more outcomes (:func:`~shiftrl.graph.pair_outcomes`); in a graph where every pair has a single outcome,
     min_evidence is 1. Why: the threshold guards against the winner's curse of a max over noisy p̂. Where the data
     show no noise at all (deterministic dynamics and a φ that separates states, as in the gridworld), one
     transition is the whole of p̂ and there is no curse; deferring there only hands the state to a learned policy
     that may be worse — on the gridworld paper layout the learned policy of iteration 1 bumps into walls the graph
-    knows (ours-filtered-defer: 13.0 collisions, ours: 0; docs/results_highway.md)."""
+    knows (ours-filtered-defer: 13.0 collisions, ours: 0; docs/method.md, "Deferring thin greedy choices")."""
 
     policy_support: float = 0.0
     """The graph acts at φ(s) only with an action the learned policy supports there: π(a|s) ≥ policy_support / |A|
@@ -99,8 +100,8 @@ class GraphConfig:
     vertex of a coarse φ merges situations, and its p̂ is the average over them; the graph then picks the action
     that is safest on average, while the learned policy, which sees the whole observation, knows which action is
     unsafe in this one (highway paper preset: a graph step crashed 2.7 times as often as a learned-policy step at
-    every evidence level, so min_evidence cannot remove it; docs/results_highway.md, Session 8). Value iteration
-    is unchanged; only who acts changes."""
+    every evidence level, so min_evidence cannot remove it; docs/method.md, "Leaving to the learned policy what it
+    does not support"). Value iteration is unchanged; only who acts changes."""
 
     policy_support_when: Literal["always", "stochastic"] = "always"
     """When ``policy_support`` applies: ``"always"`` or, as for ``min_evidence_when``, only while p̂ gives some pair
@@ -230,7 +231,7 @@ SAFE_COLLECTION: Mapping[str, Any] = MappingProxyType(
 """The safe-collection remedies of docs/method.md as :class:`GraphConfig` overrides (``replace(cfg, **SAFE_COLLECTION)``).
 
 The gridworld presets use them (chosen on the shipped layouts paper, detour, disjoint and maze, and
-``intrinsic_when`` on all five with comb: docs/results.md, issue 14 and Session 10). ``GraphConfig()`` itself
+``intrinsic_when`` on all five with comb: docs/method.md, "Safe collection"). ``GraphConfig()`` itself
 keeps eq. 7, eq. 8 and Algorithm 1 as printed, so that a stored config that predates a field means what it meant
-when it ran; the highway presets keep them as printed too, because the
-remedies were not measured there (docs/results_highway.md)."""
+when it ran; the highway presets keep them as printed too: on highway's quick preset the remedies changed nothing
+measurable, and they were not run at its paper preset (docs/method.md, "Safe collection")."""

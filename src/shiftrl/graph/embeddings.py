@@ -103,7 +103,8 @@ class IdentityEmbedding:
     """Batches up to this size (the behaviour policy's per-step calls) look their rows up in a cache of keys
     already mixed; larger ones (whole datasets) are mixed directly. :func:`_mix64` costs a handful of numpy calls
     per *feature*, ~1.3 ms for one 100-cell one-hot row and ~9 ms for the 693 cells of ``comb`` — most of a
-    gridworld collection step before the cache (profiled, session 7). The keys are the same either way."""
+    gridworld collection step before the cache (profiled before ``ce69afb``, 2026-12-15). The keys are the same
+    either way."""
 
     _CACHE_LIMIT = 1 << 20
     """The cache is emptied when it holds more rows than this (it only ever saves time)."""

@@ -65,7 +65,7 @@ class AWACConfig:
     rewards. The gridworld presets use λ = 1 (``shiftrl.experiments.gridworld.GRID_AWAC``): at 0.1 AWAC learned the
     large layout ``comb``'s route from fixed data and lost it again with more updates; on the other shipped
     layouts ``ours`` is unchanged at λ = 1, while the baselines that collect by sampling their policy collide more
-    (docs/results.md, Sessions 12–13)."""
+    (docs/method.md, "AWAC's temperature on the gridworld")."""
     weight_normalisation: WeightNormalisation = "batch"
     """``"batch"``: w = B·softmax(A/λ) over the batch (mean 1); ``"none"``: w = exp(A/λ). See the class docstring."""
     max_weight: float | None = 100.0
@@ -85,8 +85,8 @@ class AWACConfig:
     every discounted return of the rewards seen in training so far (running min/max over the batches). Off: the
     critic target as in AWAC. Why: on data that mix two domains the greedy policy's E_π Q̄(s', ·) can rest on
     over-estimated actions and the critic grows without bound — highway's filtered source + target data drove the
-    mean Q to 260–1,156 against a bound of 100 (docs/results_highway.md); the clamp cannot fix a wrong ranking of
-    actions, only stop the runaway."""
+    mean Q to 260–1,156 against a bound of 100 (docs/method.md, "The learner's critic on mixed-domain data"); the
+    clamp cannot fix a wrong ranking of actions, only stop the runaway."""
     tabular_inputs: bool = False
     """Discrete actions and one-hot observations (a tabular state, e.g. a gridworld cell): evaluate actor and
     critics once per distinct state of a batch, the first layer as a row lookup. The same networks, losses and
