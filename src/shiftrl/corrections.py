@@ -305,7 +305,8 @@ class CorrectionConfig:
     their rewards' std and clipped to their range) or ``clipped`` (Δr centred, clipped to ± the reward range).
     Why ``none``: on the gridworld a centred correction of the kept — all plausible — transitions is classifier
     noise, and any positive part of it is a per-step bonus against the −0.1 step penalty: ours-filtered with
-    ``standardized`` scored −50 on both development seeds (docs/results.md)."""
+    ``standardized`` scored −50 in each of the 4 seeds run on the gridworld paper layout (docs/method.md, "Bounded
+    uses of the classifiers")."""
     source_filter: SourceFilter = "top-fraction"
     """Which source transitions the learner sees: ``none`` (all), ``top-fraction`` (the top ``xi`` by
     ``filter_score``; IGDF) or ``target-quantile`` (those scoring ≥ the ``target_quantile`` of the score on the

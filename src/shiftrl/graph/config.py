@@ -118,7 +118,7 @@ class GraphConfig:
     its fixed point are unchanged. Why: when the count bonus of the cells around a wall is used up, the stored
     ``V(s)`` is the stale value of the bump itself, and the plain backup lowers it by only ~1% per bump, so the
     greedy graph bumps 5–10 times in a row before moving on (gridworld paper layout, seed 3: 115 collisions, all of
-    them at target-confirmed self-loops; docs/results.md, issue 14)."""
+    them at target-confirmed self-loops; docs/method.md, "Safe collection")."""
 
     backup_before_acting: bool = False
     """Back up the recorded actions of each state the graph is about to act at (eq. 8, with
