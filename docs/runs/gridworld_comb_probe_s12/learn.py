@@ -1,4 +1,4 @@
-"""learn.py TARGET_NPZ SOURCE_NPZ VARIANT STEPS [EVERY]: train a learner offline on saved comb data (Session 10).
+"""learn.py TARGET_NPZ SOURCE_NPZ VARIANT STEPS [EVERY]: train a learner offline on saved comb data (written at f3cfb6b, 2026-12-15).
 
 VARIANT: ``awac`` (the preset's AWAC, 2×64; ``awac_none`` and ``awac_lam<λ>_`` change its weights or λ) or ``iql_<expectile>`` (the package's IQL, 2×64); a ``_tonly`` suffix
 trains on the target data alone, otherwise on source + target with the target cycled to half of the data (the
@@ -26,7 +26,7 @@ else:
 if variant.startswith("iql"):
     name, cfg = "iql", IQLConfig(hidden_sizes=(64, 64), expectile=float(variant.split("_")[1]))
 else:
-    # Session 12's variants: ``awac_none`` (raw exp(A/λ) weights), ``awac_lam<λ>_`` (another temperature);
+    # Variants added at 36e729b: ``awac_none`` (raw exp(A/λ) weights), ``awac_lam<λ>_`` (another temperature);
     # plain ``awac`` is the preset's AWACConfig(hidden_sizes=(64, 64)) exactly, as before.
     norm = "none" if "none" in variant else "batch"
     lam = float(variant.split("lam")[1].split("_")[0]) if "lam" in variant else 0.1
