@@ -12,7 +12,7 @@ __all__ = ["MAIN_METHODS", "RECOMMENDED"]
 
 RECOMMENDED = "ours-filtered-supported"
 """The method this project currently recommends: its best candidate so far (highway paper preset: 99.7 with 15.6
-collisions, docs/results_highway.md; on the gridworld it is ``ours-filtered``, record for record). To be chosen
+collisions, docs/results.md; on the gridworld it is ``ours-filtered``, record for record). To be chosen
 again; changing it is this one line."""
 
 MAIN_METHODS: tuple[str, ...] = tuple(dict.fromkeys(("source", "target", "darc", "ours", "h2o", RECOMMENDED)))
