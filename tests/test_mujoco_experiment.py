@@ -210,3 +210,22 @@ def test_the_graph_vetoes_box_actions_the_policy_does_not_support(cache: Path) -
     rows = [r for r in record["iterations"] if "graph_vetoed_steps" in r]
     assert rows and sum(r["graph_vetoed_steps"] for r in rows) > 0
     assert all(r["graph_hit_rate"] == 0.0 for r in rows)  # a vetoed step counts as a miss: the policy acted
+
+
+def test_cli_budget_sweep_plots_return_and_falls_against_the_budget(cache: Path) -> None:
+    out = cache / "budget"
+    args = ["mujoco", "--env", "Hopper-v5", "--preset", "smoke", "--seeds", "0", "--methods", "source,target"]
+    args += ["--budgets", "100,300", "--out", str(out), "--backend", "inline", "--quiet"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    records = json.loads((out / "results.json").read_text())
+    # source uses no target data: it runs once, at the smallest budget.
+    assert sorted((r["method"], r["n_initial_target"]) for r in records) == [
+        ("source", 100),
+        ("target", 100),
+        ("target", 300),
+    ]
+    table = (out / "table.md").read_text()
+    assert "| final return (normalised) | final return | falls |" in table
+    assert "| target | 300 |" in table and "SAC policy (target)" in table
+    assert (out / "budget.png").stat().st_size > 0 and (out / "budget.csv").exists()
