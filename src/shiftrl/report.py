@@ -37,6 +37,7 @@ __all__ = [
     "format_numbers",
     "load_records",
     "mean_ci",
+    "mean_references",
     "methods_in_order",
     "plot_curves",
     "png_bytes",
@@ -534,3 +535,18 @@ def _planned_runs(out: Path) -> int | None:
         return len(json.loads((out / "config.json").read_text(encoding="utf-8"))["runs"])
     except (OSError, ValueError, KeyError, TypeError):
         return None
+
+
+def mean_references(
+    records: list[dict[str, Any]], labels: Mapping[str, str], fields: Mapping[str, str]
+) -> dict[str, dict[str, float]]:
+    """Reference rows of a report: each reference of ``labels`` (record key → row label), averaged over the distinct
+    source datasets of ``records`` (``record["source_data"]["id"]``; every record of one dataset holds the same
+    references). ``fields`` maps a row's metric to the reference's key, e.g. ``{"final_score": "mean_return"}``."""
+    per_source = {r["source_data"]["id"]: r["references"] for r in records if "references" in r}
+    out: dict[str, dict[str, float]] = {}
+    for key, label in labels.items():
+        refs = [refs[key] for refs in per_source.values() if key in refs]
+        if refs:
+            out[label] = {metric: float(np.mean([ref[field] for ref in refs])) for metric, field in fields.items()}
+    return out

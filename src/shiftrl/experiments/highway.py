@@ -537,16 +537,9 @@ _REFERENCE_LABELS = {
 
 def reference_scores(records: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Mean over the distinct source datasets of the records of each reference (return and crash rate)."""
-    per_source = {r["source_data"]["id"]: r["references"] for r in records if "references" in r}
-    out: dict[str, dict[str, float]] = {}
-    for key, label in _REFERENCE_LABELS.items():
-        refs = [refs[key] for refs in per_source.values() if key in refs]
-        if refs:
-            out[label] = {
-                "final_score": float(np.mean([ref["mean_return"] for ref in refs])),
-                "final_crash_rate": float(np.mean([ref["crash_rate"] for ref in refs])),
-            }
-    return out
+    from shiftrl.report import mean_references
+
+    return mean_references(records, _REFERENCE_LABELS, {"final_score": "mean_return", "final_crash_rate": "crash_rate"})
 
 
 SAFETY_METRICS: tuple[str, ...] = ("longest_collision_run", "worst_collisions_per_1k_steps")
