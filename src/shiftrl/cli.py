@@ -319,11 +319,11 @@ def mujoco(
 ) -> None:
     """Continuous control under a dynamics shift: a Gymnasium MuJoCo task (source) and the same task shifted (target).
 
-    The source data are D4RL-style, made here: SAC trained in the source to 1/3 of D4RL's expert return, then its
-    stochastic policy's transitions (medium) or SAC's replay buffer (medium-replay); cached on disk by content id.
-    Returns are reported raw and D4RL-normalised; falls (unhealthy terminations while collecting) are the
-    collisions. Writes OUT/results.json, OUT/table.md and OUT/curves.png(+.csv); with --budgets, OUT/budget.png.
+    The source data are D4RL-style, made here: SAC trained in the source to 1/3 of D4RL's expert return, then its stochastic policy's transitions (medium) or SAC's replay buffer (medium-replay); cached on disk by content id.
+
+    Returns are reported raw and D4RL-normalised; falls (unhealthy terminations while collecting) are the collisions. Writes OUT/results.json, OUT/table.md and OUT/curves.png(+.csv); with --budgets, OUT/budget.png.
     """
+    # One line per paragraph above: --help rewraps each paragraph to the terminal but keeps a line break as is.
 
     def go() -> None:
         from shiftrl.envs.mujoco import check_mujoco_id, parse_shifts
