@@ -30,6 +30,7 @@ import contextlib
 import math
 import os
 import tempfile
+import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, SupportsFloat
@@ -217,7 +218,11 @@ def _resized_xml(xml_path: str, geom_size: tuple[tuple[str, float], ...], env_id
     import mujoco
 
     spec = mujoco.MjSpec.from_file(xml_path)
-    model = spec.compile()
+    with warnings.catch_warnings():
+        # Gymnasium's own model files use a compiler attribute mujoco deprecates; the warning is about their XML,
+        # not about the shift, and would precede every message (and the one-line errors) of the command line.
+        warnings.filterwarnings("ignore", message="compiler attribute 'settotalmass' is deprecated")
+        model = spec.compile()
     for name, k in geom_size:
         _index(model, "geom", name, env_id)  # the precise error for an unknown name
         geom = spec.geom(name)
