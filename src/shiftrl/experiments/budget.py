@@ -26,7 +26,7 @@ from shiftrl._io import atomic_write_bytes, atomic_write_text
 from shiftrl.experiments.runner import RunSpec
 from shiftrl.transfer import METHODS
 
-__all__ = ["BudgetReport", "budget_report", "budget_specs", "check_budgets"]
+__all__ = ["BudgetReport", "budget_report", "budget_specs", "check_budgets", "run_budget_sweep"]
 
 
 def check_budgets(budgets: Sequence[int]) -> list[int]:
@@ -52,6 +52,20 @@ def budget_specs(config: Any, budgets: Sequence[int], methods: Sequence[str], se
             cfg = replace(config.with_method(method), n_initial_target=budget)
             specs.extend(RunSpec(config=cfg, seed=s) for s in seeds)
     return specs
+
+
+def run_budget_sweep(experiment: Any, budgets: Sequence[int], **options: Any) -> list[dict[str, Any]]:
+    """Every budget × method × seed of ``experiment`` (an :class:`~shiftrl.experiments.sweeps.Experiment`) into
+    ``options["out"]``, then its report; ``options`` are those of ``run_experiment`` (preset, methods, seeds, …)."""
+    from shiftrl.experiments.sweeps import run_experiment
+
+    sizes = check_budgets(budgets)
+    return run_experiment(
+        experiment,
+        expand=lambda config, methods, seeds: budget_specs(config, sizes, methods, seeds),
+        sweep_extra={"budgets": sizes},
+        **options,
+    )
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from shiftrl.experiments.budget import BudgetReport, budget_report, budget_specs, check_budgets
+from shiftrl.experiments.budget import BudgetReport, budget_report, budget_specs, check_budgets, run_budget_sweep
 from shiftrl.experiments.highway import PRESETS, check, run_highway
-from shiftrl.experiments.sweeps import Experiment, run_experiment
+from shiftrl.experiments.sweeps import Experiment
 
 __all__ = ["EXPERIMENT", "budget_specs", "check_budgets", "report", "sweep"]
 
@@ -31,13 +31,7 @@ def sweep(*, budgets: Sequence[int], **options: Any) -> list[dict[str, Any]]:
 
     ``options`` are those of :func:`~shiftrl.experiments.sweeps.run_experiment` (preset, methods, seeds, out, …).
     """
-    sizes = check_budgets(budgets)
-    return run_experiment(
-        EXPERIMENT,
-        expand=lambda config, methods, seeds: budget_specs(config, sizes, methods, seeds),
-        sweep_extra={"budgets": sizes},
-        **options,
-    )
+    return run_budget_sweep(EXPERIMENT, budgets, **options)
 
 
 # -------------------------------------------------------------------------------------------------- report

@@ -11,22 +11,16 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from shiftrl.experiments.budget import BudgetReport, budget_report, budget_specs, check_budgets
+from shiftrl.experiments.budget import BudgetReport, budget_report, run_budget_sweep
 from shiftrl.experiments.mujoco import PRESETS, check, reference_scores, run_mujoco
-from shiftrl.experiments.sweeps import Experiment, run_experiment
+from shiftrl.experiments.sweeps import Experiment
 
 __all__ = ["EXPERIMENT", "report", "sweep"]
 
 
 def sweep(*, budgets: Sequence[int], **options: Any) -> list[dict[str, Any]]:
     """Every budget × method × seed into ``out``, then :func:`report` (options as ``run_experiment``'s)."""
-    sizes = check_budgets(budgets)
-    return run_experiment(
-        EXPERIMENT,
-        expand=lambda config, methods, seeds: budget_specs(config, sizes, methods, seeds),
-        sweep_extra={"budgets": sizes},
-        **options,
-    )
+    return run_budget_sweep(EXPERIMENT, budgets, **options)
 
 
 def report(out: Path) -> dict[str, Path]:
