@@ -229,3 +229,13 @@ def test_cli_budget_sweep_plots_return_and_falls_against_the_budget(cache: Path)
     assert "| final return (normalised) | final return | falls |" in table
     assert "| target | 300 |" in table and "SAC policy (target)" in table
     assert (out / "budget.png").stat().st_size > 0 and (out / "budget.csv").exists()
+
+
+def test_target_references_are_the_same_dict_whether_built_or_read_from_the_cache(cache: Path) -> None:
+    """A record's bytes must not depend on whether its run built the cache entry (key order included)."""
+    from shiftrl.envs.mujoco import MuJoCoShift
+
+    cfg = mj.source_data_config(mj.PRESETS["smoke"], 0)
+    built = mj.target_references(cfg, MuJoCoShift(gravity=0.5))
+    read = mj.target_references(cfg, MuJoCoShift(gravity=0.5))
+    assert json.dumps(built) == json.dumps(read)

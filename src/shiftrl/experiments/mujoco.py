@@ -416,10 +416,10 @@ def target_references(cfg: SourceDataConfig, shift: MuJoCoShift, directory: Path
                     env, cfg.run.env_id, RandomPolicy(env.action_space, rngs[1]), cfg.reference_episodes, rngs[1]
                 ),
             }
-        atomic_write_text(
-            path, json.dumps({"shift": to_dict(shift), "references": refs}, indent=2, sort_keys=True) + "\n"
-        )
-        return refs
+        text = json.dumps({"shift": to_dict(shift), "references": refs}, indent=2, sort_keys=True) + "\n"
+        atomic_write_text(path, text)
+        # As read back from the cache (keys sorted): a record must not depend on whether this run built the entry.
+        return dict(json.loads(text)["references"])
 
 
 # ------------------------------------------------------------------------------------------------- one run
