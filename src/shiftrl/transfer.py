@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
-from typing import Any
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -18,29 +18,27 @@ import numpy as np
 from shiftrl._methods import MAIN_METHODS, RECOMMENDED
 from shiftrl.behaviour import GraphBehaviourPolicy
 from shiftrl.classifiers import ClassifierConfig, DomainClassifier
-from shiftrl.corrections import (
-    DELTA_SUPPORTS,
-    CorrectionConfig,
-    correct_delta_reward,
-    dynamics_ratio_weights,
-    pair_support_mask,
-    source_filter_mask,
-    support_gated_delta,
+from shiftrl.correction import (
+    H2O_CLIP,
+    Bounded,
+    CorrectedSource,
+    CriticWeights,
+    Eq14,
+    RawRewards,
+    Scorer,
+    SourceCorrection,
+    SourceCorrector,
+    _TargetSupport,  # noqa: F401  # its home was here: importers of shiftrl.transfer keep working
+    correct_source,
+    relabel_source,
+    target_support,
 )
+from shiftrl.corrections import CorrectionConfig
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
 from shiftrl.evaluation import evaluate, longest_run, per_thousand
-from shiftrl.graph import (
-    SAFE_COLLECTION,
-    ActionEmbedding,
-    Embedding,
-    GraphConfig,
-    TransitionGraph,
-    make_action_embedding,
-    make_embedding,
-)
+from shiftrl.graph import SAFE_COLLECTION, ActionEmbedding, Embedding, GraphConfig, TransitionGraph
 from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
-from shiftrl.learners.common import CRITIC_WEIGHT
 
 __all__ = [
     "DEFER_EVIDENCE",
@@ -50,8 +48,12 @@ __all__ = [
     "METHOD_INFO",
     "RECOMMENDED",
     "SUPPORT",
+    "Collector",
+    "DataUse",
+    "GraphCollector",
     "MethodInfo",
     "MethodSpec",
+    "PolicyCollector",
     "TransferConfig",
     "TransferResult",
     "check_policy_support",
@@ -64,60 +66,87 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class MethodSpec:
-    """What a method uses: which data, whether source rewards get Δr, and who collects in the target."""
+class DataUse:
+    """Which data the learner trains on (Algorithm 2 line 7)."""
 
-    use_source: bool
-    use_target: bool
-    reward_mod: bool
-    collector: str
-    """``"none"``, ``"policy"`` (the current learned policy) or ``"graph"`` (Algorithm 1)."""
-    graph_filter: bool = True
-    """Apply the η filter of Algorithm 1 line 7 (``False``: every source transition enters the graph)."""
-    correction: tuple[tuple[str, Any], ...] | None = None
-    """None: the paper's use of the classifiers (eq. 14 relabelling if ``reward_mod``, absolute η). A tuple: a
-    *bounded* method, which uses ``TransferConfig.correction`` with these ``(field, value)`` overrides (its
-    ablations): reward-scale Δr, the learner's source filter and the relative η (:mod:`shiftrl.corrections`)."""
+    source: bool
+    """The (corrected) source transitions."""
+    target: bool
+    """The target transitions, repeated to ``TransferConfig.target_ratio`` when the source is used too."""
 
-    graph: tuple[tuple[str, Any], ...] = ()
+
+@dataclass(frozen=True)
+class Collector:
+    """Who collects in the target (Algorithm 2 line 5): nobody (this base class)."""
+
+    kind: ClassVar[str] = "none"
+    """``"none"``, ``"policy"`` or ``"graph"``: the name ``check_policy_support`` and the docs use."""
+
+
+@dataclass(frozen=True)
+class PolicyCollector(Collector):
+    """The current learned policy collects."""
+
+    kind: ClassVar[str] = "policy"
+
+
+@dataclass(frozen=True)
+class GraphCollector(Collector):
+    """Algorithm 1 collects: the transition graph's greedy policy, with the learned policy as its fallback."""
+
+    overrides: tuple[tuple[str, Any], ...] = ()
     """``(field, value)`` overrides of ``TransferConfig.graph`` for this method (``alpha = 0`` drops eq. 7's
-    intrinsic reward, ``min_evidence`` makes the graph defer)."""
-    delta_support: str = "everywhere"
-    """Where the paper's relabelling (``reward_mod`` without ``correction``) adds eq. 14's Δr: ``everywhere`` (as
-    printed) or ``target-pairs`` (only on source transitions whose pair (φ(s), a) the target data hold, with φ of
-    this method's graph config; :func:`shiftrl.corrections.support_gated_delta`)."""
+    intrinsic reward, ``min_evidence`` makes the graph defer); build them with :meth:`of`."""
 
-    critic_weights: bool = False
-    """Weigh the source transitions' Bellman errors by H2O's clipped dynamics ratio exp(Δr) (:data:`H2O_CLIP`;
-    :func:`shiftrl.corrections.dynamics_ratio_weights`) instead of relabelling their rewards."""
+    kind: ClassVar[str] = "graph"
 
     def __post_init__(self) -> None:
-        if self.delta_support not in DELTA_SUPPORTS:
-            raise ValueError(
-                f"delta_support: unknown choice {self.delta_support!r} (valid: {', '.join(DELTA_SUPPORTS)})"
-            )
+        names = {f.name for f in fields(GraphConfig)}
+        unknown = [name for name, _ in self.overrides if name not in names]
+        if unknown:
+            raise ValueError(f"overrides: {', '.join(unknown)} is not a GraphConfig field")
+
+    @classmethod
+    def of(cls, **overrides: Any) -> GraphCollector:
+        """The graph collector whose config is ``TransferConfig.graph`` with ``overrides``."""
+        return cls(tuple(overrides.items()))
+
+    def config(self, base: GraphConfig) -> GraphConfig:
+        """This method's graph config: ``base`` with the overrides (``base`` itself when there are none)."""
+        return replace(base, **dict(self.overrides)) if self.overrides else base
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A method as a composition of parts: which data the learner uses, how the classifiers correct the source
+    (for the learner and for the graph's η), and who collects in the target."""
+
+    data: DataUse
+    """Source and/or target data for the learner."""
+    correction: SourceCorrection
+    """The use of the classifiers (:mod:`shiftrl.correction`), called once per Algorithm 2 iteration."""
+    collector: Collector
+    """:class:`Collector` (none), :class:`PolicyCollector` or :class:`GraphCollector`."""
 
     @property
-    def gates_delta_reward(self) -> bool:
-        """The paper's relabelling with eq. 14's Δr only on target-supported pairs (``delta_support``)."""
-        return self.reward_mod and self.correction is None and self.delta_support == "target-pairs"
+    def use_source(self) -> bool:
+        return self.data.source
+
+    @property
+    def use_target(self) -> bool:
+        return self.data.target
 
     @property
     def needs_classifier(self) -> bool:
-        return (
-            self.reward_mod
-            or self.critic_weights
-            or self.correction is not None
-            or (self.collector == "graph" and self.graph_filter)
-        )
+        return self.correction.needs_classifier(isinstance(self.collector, GraphCollector))
 
     def correction_config(self, base: CorrectionConfig) -> CorrectionConfig | None:
-        """This method's correction config (``base`` with its overrides), or None for the paper's methods."""
-        return None if self.correction is None else replace(base, **dict(self.correction))
+        """This method's correction config (``base`` with its ablation), or None for the methods that ignore it."""
+        return self.correction.config_for(base) if isinstance(self.correction, Bounded) else None
 
     def graph_config(self, base: GraphConfig) -> GraphConfig:
-        """This method's graph config: ``base`` with its overrides."""
-        return replace(base, **dict(self.graph)) if self.graph else base
+        """This method's graph config: ``base`` with its collector's overrides."""
+        return self.collector.config(base) if isinstance(self.collector, GraphCollector) else base
 
 
 DEFER_EVIDENCE = 5
@@ -127,95 +156,75 @@ at least 5 transitions. Chosen on the quick highway preset (seed 0's collection:
 "Deferring thin greedy choices"); a count, so the same value serves both experiments."""
 
 
-H2O_CLIP = (1e-5, 1.0)
-"""[low, high] of ``h2o``'s dynamics-ratio weights: the clip of H2O's authors' code (``clip_dynamics_ratio_min``
-/ ``_max``). High = 1: a source transition never weighs more than a target one."""
-
-
 SUPPORT = 1.0
 """``GraphConfig.policy_support`` of ``ours-filtered-supported``: the graph acts only with an action the learned
 policy gives at least a uniform choice's probability 1/|A|. Not tuned: 1 is the scale-free point at which the
 policy stops disfavouring an action (docs/method.md)."""
 
 
-def _printed(*fields: str) -> tuple[tuple[str, Any], ...]:
-    """Graph overrides that set ``fields`` back to ``GraphConfig()``'s values, i.e. as printed."""
+def _printed(*names: str) -> dict[str, Any]:
+    """Graph overrides that set ``names`` back to ``GraphConfig()``'s values, i.e. as printed."""
     printed = GraphConfig()
-    return tuple((name, getattr(printed, name)) for name in fields)
+    return {name: getattr(printed, name) for name in names}
 
 
 PRINTED_GRAPH = _printed(*SAFE_COLLECTION)
 """The graph overrides of ``ours-printed-graph``: every field of ``shiftrl.graph.SAFE_COLLECTION`` back to
 ``GraphConfig()``'s value — eq. 7, eq. 8 and Algorithm 1 as printed."""
 
+_BOTH, _SOURCE, _TARGET = DataUse(source=True, target=True), DataUse(True, False), DataUse(False, True)
+_POLICY = PolicyCollector()
+_DEFER = {"min_evidence": DEFER_EVIDENCE}
+_NOISY = {**_DEFER, "min_evidence_when": "stochastic"}
+_VETO = {**_NOISY, "policy_support": SUPPORT, "policy_support_when": "stochastic"}
+
+
+def _ours(correction: SourceCorrection | None = None, **graph: Any) -> MethodSpec:
+    """Both data, graph collection with ``graph`` overrides; ``correction`` default: eq. 14 as printed."""
+    return MethodSpec(_BOTH, Eq14() if correction is None else correction, GraphCollector.of(**graph))
+
+
+def _darc(correction: SourceCorrection) -> MethodSpec:
+    return MethodSpec(_BOTH, correction, _POLICY)
+
+
 METHODS: dict[str, MethodSpec] = {
-    "source": MethodSpec(use_source=True, use_target=False, reward_mod=False, collector="none"),
-    "target": MethodSpec(use_source=False, use_target=True, reward_mod=False, collector="policy"),
-    "darc": MethodSpec(use_source=True, use_target=True, reward_mod=True, collector="policy"),
-    "ours": MethodSpec(use_source=True, use_target=True, reward_mod=True, collector="graph"),
-    "ours-no-intrinsic": MethodSpec(True, True, reward_mod=True, collector="graph", graph=(("alpha", 0.0),)),
-    "ours-no-filter": MethodSpec(True, True, reward_mod=True, collector="graph", graph_filter=False),
-    "ours-no-reward-mod": MethodSpec(True, True, reward_mod=False, collector="graph"),
+    "source": MethodSpec(_SOURCE, RawRewards(), Collector()),
+    "target": MethodSpec(_TARGET, RawRewards(), _POLICY),
+    "darc": _darc(Eq14()),
+    "ours": _ours(),
+    "ours-no-intrinsic": _ours(alpha=0.0),
+    "ours-no-filter": _ours(Eq14(graph_filter=False)),
+    "ours-no-reward-mod": _ours(RawRewards()),
     # The safe-collection remedies (GraphConfig, docs/method.md "Safe collection") undone, together and one by one;
     # where a preset keeps eq. 7-8 and Algorithm 1 as printed (highway), these equal ours.
-    "ours-printed-graph": MethodSpec(True, True, reward_mod=True, collector="graph", graph=PRINTED_GRAPH),
-    "ours-no-untried": MethodSpec(True, True, reward_mod=True, collector="graph", graph=_printed("untried_value")),
-    "ours-loop-bonus": MethodSpec(True, True, reward_mod=True, collector="graph", graph=_printed("self_loop_bonus")),
-    "ours-stale-loops": MethodSpec(
-        True, True, reward_mod=True, collector="graph", graph=_printed("exact_self_loops", "backup_before_acting")
-    ),
-    "ours-count-bonus": MethodSpec(True, True, reward_mod=True, collector="graph", graph=_printed("intrinsic_when")),
+    "ours-printed-graph": _ours(**PRINTED_GRAPH),
+    "ours-no-untried": _ours(**_printed("untried_value")),
+    "ours-loop-bonus": _ours(**_printed("self_loop_bonus")),
+    "ours-stale-loops": _ours(**_printed("exact_self_loops", "backup_before_acting")),
+    "ours-count-bonus": _ours(**_printed("intrinsic_when")),
     # Bounded uses of the classifiers (beyond the paper; docs/method.md): `TransferConfig.correction`.
-    "ours-filtered": MethodSpec(True, True, reward_mod=True, collector="graph", correction=()),
-    "ours-filtered-no-filter": MethodSpec(
-        True, True, reward_mod=True, collector="graph", correction=(("source_filter", "none"),)
-    ),
-    "ours-filtered-eq14": MethodSpec(True, True, reward_mod=True, collector="graph", correction=(("reward", "eq14"),)),
-    "ours-filtered-standardized": MethodSpec(
-        True, True, reward_mod=True, collector="graph", correction=(("reward", "standardized"),)
-    ),
-    "ours-filtered-clipped": MethodSpec(
-        True, True, reward_mod=True, collector="graph", correction=(("reward", "clipped"),)
-    ),
-    "ours-filtered-absolute-eta": MethodSpec(
-        True, True, reward_mod=True, collector="graph", correction=(("graph_eta", "absolute"),)
-    ),
-    "darc-filtered": MethodSpec(True, True, reward_mod=True, collector="policy", correction=()),
+    "ours-filtered": _ours(Bounded()),
+    "ours-filtered-no-filter": _ours(Bounded(source_filter="none")),
+    "ours-filtered-eq14": _ours(Bounded(reward="eq14")),
+    "ours-filtered-standardized": _ours(Bounded(reward="standardized")),
+    "ours-filtered-clipped": _ours(Bounded(reward="clipped")),
+    "ours-filtered-absolute-eta": _ours(Bounded(graph_eta="absolute")),
+    "darc-filtered": _darc(Bounded()),
     # H2O (Niu et al., NeurIPS 2022): the classifiers' dynamics ratio weighs the source Bellman errors (H2O_CLIP);
     # raw source rewards, collection by the learned policy. Without H2O's CQL-style value penalty: every method here
     # shares one learner (AWAC), so the comparison isolates how each uses the classifiers' evidence.
-    "h2o": MethodSpec(True, True, reward_mod=False, collector="policy", critic_weights=True),
+    "h2o": _darc(CriticWeights()),
     # The graph defers to the learned policy where its greedy pair rests on too few transitions (GraphConfig.min_evidence).
-    "ours-filtered-defer": MethodSpec(
-        True, True, reward_mod=True, collector="graph", correction=(), graph=(("min_evidence", DEFER_EVIDENCE),)
-    ),
+    "ours-filtered-defer": _ours(Bounded(), **_DEFER),
     # ... only where its p̂ shows noise (GraphConfig.min_evidence_when = "stochastic").
-    "ours-filtered-defer-stochastic": MethodSpec(
-        True,
-        True,
-        reward_mod=True,
-        collector="graph",
-        correction=(),
-        graph=(("min_evidence", DEFER_EVIDENCE), ("min_evidence_when", "stochastic")),
-    ),
+    "ours-filtered-defer-stochastic": _ours(Bounded(), **_NOISY),
     # ... and, there, also where the learned policy does not support the graph's action (GraphConfig.policy_support).
-    "ours-filtered-supported": MethodSpec(
-        True,
-        True,
-        reward_mod=True,
-        collector="graph",
-        correction=(),
-        graph=(
-            ("min_evidence", DEFER_EVIDENCE),
-            ("min_evidence_when", "stochastic"),
-            ("policy_support", SUPPORT),
-            ("policy_support_when", "stochastic"),
-        ),
-    ),
+    "ours-filtered-supported": _ours(Bounded(), **_VETO),
     # Eq. 14's Δr only where the target data hold (φ(s), a) (docs/method.md, "Δr only where the target identifies
     # it"); darc-supported-dr is the same change to the baseline, so that the two can be compared fairly.
-    "ours-supported-dr": MethodSpec(True, True, reward_mod=True, collector="graph", delta_support="target-pairs"),
-    "darc-supported-dr": MethodSpec(True, True, reward_mod=True, collector="policy", delta_support="target-pairs"),
+    "ours-supported-dr": _ours(Eq14(support="target-pairs")),
+    "darc-supported-dr": _darc(Eq14(support="target-pairs")),
 }
 """The methods of §5 (Source, Target, DARC, Ours), three ablations of ours, and ``ours-filtered`` — ours with the
 bounded corrections of :mod:`shiftrl.corrections` — with its ablations (each removes or replaces one part;
@@ -223,8 +232,9 @@ bounded corrections of :mod:`shiftrl.corrections` — with its ablations (each r
 leaves thinly evidenced greedy choices to the learned policy (``GraphConfig.min_evidence``), and
 ``ours-filtered-defer-stochastic``, which does so only while the graph's dynamics look stochastic
 (``GraphConfig.min_evidence_when``), and ``ours-filtered-supported``, which then also leaves to the learned policy
-the greedy actions that policy does not support (``GraphConfig.policy_support``), and ``ours-supported-dr`` /
-``darc-supported-dr``, which add eq. 14's Δr only where the target data hold the pair (``MethodSpec.delta_support``)."""
+the greedy actions that policy does not support (``GraphConfig.policy_support``), ``ours-supported-dr`` /
+``darc-supported-dr``, which add eq. 14's Δr only where the target data hold the pair (``Eq14.support``), and
+``h2o`` (:class:`shiftrl.correction.CriticWeights`). Each is a :class:`MethodSpec` of three parts."""
 
 
 @dataclass(frozen=True)
@@ -385,169 +395,45 @@ class TransferResult:
 
 
 # ---------------------------------------------------------------------------------------------- pieces
-def relabel_source(
-    source: TransitionDataset, classifier: DomainClassifier, supported: np.ndarray | None = None
-) -> TransitionDataset:
-    """Algorithm 2 line 6: source transitions with rewards r + Δr (eq. 3, estimated by eq. 14).
-
-    ``supported`` (bool, one per source transition; see :func:`target_support`) adds Δr only where it is True.
-    """
-    delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
-    if supported is not None:
-        delta = support_gated_delta(delta, supported).astype(np.float32)
-    return source.with_rewards(source.rewards + delta)
-
-
-def _pair_keys(data: TransitionDataset, embedding: Embedding, actions: ActionEmbedding | None) -> np.ndarray:
-    """(N, 2) int64: φ(s) key and action key of every transition (Discrete actions are their own key)."""
-    state = embedding.keys(data.observations)
-    action = data.actions.astype(np.int64) if actions is None else actions.keys(data.actions)
-    return np.stack([state, action.reshape(-1)], axis=1)
-
-
-def target_support(source: TransitionDataset, target: TransitionDataset, graph: GraphConfig) -> np.ndarray:
-    """(N_source,) bool: the source transitions whose pair (φ(s), a) occurs in the target data.
-
-    φ is the embedding ``graph`` names (identity keys, or K-bins fitted here on the source's observations and
-    next observations and the target's observations); Box actions are binned the same way.
-    """
-    return _TargetSupport(source, target, graph)(target)
-
-
-class _TargetSupport:
-    """:func:`target_support` for one run, whose source is fixed and whose target data only grow by appending.
-
-    φ (and the action bins) are fitted once, on the source and the initial target data, so the source's keys are
-    computed once — hashing 100k one-hot rows of 693 cells takes seconds, and a run relabels 11 times — and each
-    call keys only the target rows added since the previous one. With identity keys (the gridworld) this equals
-    :func:`target_support` exactly; with K-bins the bins are the initial data's.
-    """
-
-    def __init__(self, source: TransitionDataset, target: TransitionDataset, graph: GraphConfig) -> None:
-        self.embedding = make_embedding(graph)
-        self.embedding.fit(np.concatenate([source.observations, source.next_observations, target.observations]))
-        self.actions = None
-        if not source.is_discrete:
-            self.actions = make_action_embedding(graph).fit(np.concatenate([source.actions, target.actions]))
-        self.source_keys = _pair_keys(source, self.embedding, self.actions)
-        self.target_keys = np.zeros((0, 2), dtype=np.int64)
-
-    def __call__(self, target: TransitionDataset) -> np.ndarray:
-        n = len(self.target_keys)
-        if len(target) < n:
-            raise ValueError(f"target: expected at least the {n} transitions seen before, got {len(target)}")
-        if len(target) > n:  # only the appended rows are new
-            added = target.subset(np.arange(n, len(target)))
-            self.target_keys = np.concatenate([self.target_keys, _pair_keys(added, self.embedding, self.actions)])
-        return pair_support_mask(self.source_keys, self.target_keys)
-
-
-def _scores(kind: str, data: TransitionDataset, classifier: DomainClassifier) -> np.ndarray:
-    args = (data.observations, data.actions, data.next_observations)
-    return classifier.delta_reward(*args) if kind == "delta_r" else classifier.prob_target(*args)
-
-
-def correct_source(
-    source: TransitionDataset,
-    target: TransitionDataset,
-    classifier: DomainClassifier,
-    correction: CorrectionConfig,
-) -> tuple[TransitionDataset, dict[str, float]]:
-    """Algorithm 2 line 6 for the bounded methods: the kept source transitions with r + corrected Δr.
-
-    First the learner's filter keeps the source transitions that look most plausible in the target, then Δr
-    (eq. 14) is corrected over the *kept* ones (:mod:`shiftrl.corrections`). The order matters: centred over all
-    source transitions, the correction of the kept — above-average — half would be positive on average, a constant
-    bonus per step that turns wandering into the optimum in a task with a step penalty (gridworld: every seed
-    scored −50 that way); centred over the kept ones it adds nothing on average. Returns the data and diagnostics:
-    ``relabel_kept`` (transitions kept), ``relabel_delta_mean`` (mean eq. 14 Δr over all source transitions) and
-    ``relabel_correction_{mean,min,max}`` (of what was added to the kept rewards).
-    """
-    delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
-    if correction.source_filter == "none":
-        kept = np.arange(len(source))
-    else:
-        score = delta if correction.filter_score == "delta_r" else _scores("q_sas", source, classifier)
-        # Only the target-quantile filter looks at the target data's scores.
-        target_score = (
-            _scores(correction.filter_score, target, classifier)
-            if correction.source_filter == "target-quantile"
-            else None
-        )
-        mask = source_filter_mask(
-            correction.source_filter, score, target_score, xi=correction.xi, quantile=correction.target_quantile
-        )
-        kept = np.flatnonzero(mask)
-    kept_source = source.subset(kept)
-    added = correct_delta_reward(correction.reward, delta[kept], kept_source.rewards)
-    out = kept_source.with_rewards(kept_source.rewards + added.astype(np.float32))
-    info = {
-        "relabel_kept": float(len(kept)),
-        "relabel_delta_mean": float(delta.mean()),
-        "relabel_correction_mean": float(added.mean()),
-        "relabel_correction_min": float(added.min()),
-        "relabel_correction_max": float(added.max()),
-    }
-    return out, info
-
-
 def compose_training_data(
     spec: MethodSpec,
     source: TransitionDataset,
     target: TransitionDataset,
-    classifier: DomainClassifier | None,
+    classifier: Scorer | None,
     target_ratio: float | None = None,
     correction: CorrectionConfig | None = None,
     graph: GraphConfig | None = None,
 ) -> TransitionDataset:
-    """The offline learner's data for a method: (relabelled) source and/or target transitions.
+    """The offline learner's data for a method: (corrected) source and/or target transitions.
 
     With both and a ``target_ratio``, target transitions are repeated cyclically so that they make up that share
     of the result (``round(ratio / (1 − ratio) · n_source)`` rows, counting the source transitions the method
-    keeps; never fewer than the target data itself). ``correction`` (the method's bounded correction, see
-    :meth:`MethodSpec.correction_config`) replaces the eq. 14 relabelling by :func:`correct_source`. ``graph``
-    names φ for a method whose ``delta_support`` is ``target-pairs`` (default ``GraphConfig()``).
+    keeps; never fewer than the target data itself). ``correction`` is the run's :class:`CorrectionConfig` that a
+    :class:`shiftrl.correction.Bounded` method reads (default ``CorrectionConfig()``). ``graph`` names φ for a
+    support-gated method (default ``GraphConfig()``).
     """
-    support = _TargetSupport(source, target, graph or GraphConfig()) if spec.gates_delta_reward else None
-    return _training_data(spec, source, target, classifier, target_ratio, correction, support)[0]
+    corrector = SourceCorrector(
+        spec.correction, correction or CorrectionConfig(), source, target, graph or GraphConfig()
+    )
+    return _training_data(spec, corrector(classifier), target, target_ratio)[0]
 
 
 def _training_data(
-    spec: MethodSpec,
-    source: TransitionDataset,
-    target: TransitionDataset,
-    classifier: DomainClassifier | None,
-    target_ratio: float | None,
-    correction: CorrectionConfig | None,
-    support: _TargetSupport | None = None,
+    spec: MethodSpec, corrected: CorrectedSource, target: TransitionDataset, target_ratio: float | None
 ) -> tuple[TransitionDataset, dict[str, float]]:
-    """Lines 6–7's data and the relabelling's diagnostics; ``support`` is required when the spec gates Δr."""
+    """Lines 6–7's data from this iteration's corrected source, and the correction's diagnostics."""
     parts: list[TransitionDataset] = []
     info: dict[str, float] = {}
-    if spec.use_source:
-        if correction is not None and classifier is not None:
-            source, info = correct_source(source, target, classifier, correction)
-        elif spec.gates_delta_reward and classifier is not None:
-            if support is None:
-                raise ValueError("support: a method with delta_support='target-pairs' needs the run's support index")
-            supported = support(target)
-            source = relabel_source(source, classifier, supported)
-            info = {"relabel_supported": float(supported.mean())}
-        elif spec.reward_mod and classifier is not None:
-            source = relabel_source(source, classifier)
-        if spec.critic_weights and classifier is not None:
-            delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
-            weights = dynamics_ratio_weights(delta, *H2O_CLIP)
-            source = source.with_infos(**{CRITIC_WEIGHT: weights.astype(np.float32)})
-            info = {"critic_weight_mean": float(weights.mean()), "critic_weight_min": float(weights.min())}
+    n_source = 0
+    if spec.data.source:
+        source, info = corrected.learner_source(target)
+        n_source = len(source)
         parts.append(source)
-    if spec.use_target:
-        if spec.use_source and target_ratio is not None:
-            n = max(len(target), round(target_ratio / (1.0 - target_ratio) * len(source)))
+    if spec.data.target:
+        if spec.data.source and target_ratio is not None:
+            n = max(len(target), round(target_ratio / (1.0 - target_ratio) * n_source))
             target = target.subset(np.resize(np.arange(len(target)), n))
-        if spec.critic_weights:  # target transitions count fully (and concat keeps only shared info columns)
-            target = target.with_infos(**{CRITIC_WEIGHT: np.ones(len(target), dtype=np.float32)})
-        parts.append(target)
+        parts.append(corrected.correction.weigh_target(target))
     return TransitionDataset.concat_all(parts), info
 
 
@@ -568,7 +454,7 @@ def check_policy_support(config: TransferConfig, action_space: gym.spaces.Space[
     """
     spec = METHODS[config.method]
     graph = spec.graph_config(config.graph)
-    if spec.collector != "graph" or graph.policy_support == 0:
+    if not isinstance(spec.collector, GraphCollector) or graph.policy_support == 0:
         return
     if isinstance(action_space, gym.spaces.Box):
         return  # π(a|s) is a density there, compared with a uniform choice's (behaviour.density_supports)
@@ -617,47 +503,46 @@ def run_transfer(
     classifier = DomainClassifier(n_obs, act_space, config.classifier, seed=seed) if spec.needs_classifier else None
     check_policy_support(config, act_space)
     graph_cfg = spec.graph_config(config.graph)
-    correction = spec.correction_config(config.correction)
     target, graph, log = initial_target, None, _RunLog(config, seed)
-    # φ keys of the source, computed once per run for a method that gates Δr.
-    support = _TargetSupport(source, target, graph_cfg) if spec.gates_delta_reward else None
+    correct = SourceCorrector(spec.correction, config.correction, source, target, graph_cfg)
 
-    def training_data() -> TransitionDataset:  # lines 6–7's data, relabelled with the current classifiers
-        data, log.relabel = _training_data(spec, source, target, classifier, config.target_ratio, correction, support)
-        return data
+    def train(corrected: CorrectedSource, steps: int) -> dict[str, float]:  # lines 6–7
+        data, log.relabel = _training_data(spec, corrected, target, config.target_ratio)
+        return learner.fit(data, steps, rng)
 
     with clock("classifiers"):  # Algorithm 2 line 4, on the initial data
         log.classifier = classifier.fit(source, target, rng) if classifier is not None else {}
+        corrected = correct(classifier)
     with clock("learner"):  # every method collects with a policy trained on what it has
-        learner.fit(training_data(), config.initial_learner_steps, rng)
+        train(corrected, config.initial_learner_steps)
     log.evaluation(0, learner, eval_env_, rng, clock, on_iteration)
-    for k in range(1, config.iterations + 1):  # Algorithm 2 line 3
-        if classifier is not None and k > 1:
-            with clock("classifiers"):  # line 4: continue training on the grown target data
+    for k in range(1, config.iterations + 1):  # line 3
+        with clock("classifiers"):
+            if classifier is not None and k > 1:  # line 4: continue training on the grown target data
                 log.classifier = classifier.update(source, target, rng)
+            # The iteration's one use of the classifiers: Δr (and q_SAS) on the source, for lines 5 and 6.
+            corrected = correct(classifier)
         with clock("collect"):  # line 5: Algorithm 1 (graph) or the current learned policy
             policy: Policy | None = None
-            if spec.collector == "graph":  # Algorithm 1: build the graph from filtered source + all target data
-                # The relative η of a bounded method: keep at least the top ξ_g of source by q_SAS (None: printed η).
-                xi_g = correction.graph_xi if correction is not None and correction.graph_eta == "relative" else None
+            if isinstance(spec.collector, GraphCollector):  # Algorithm 1: filtered source + all target data
                 graph, log.graph_info = TransitionGraph.from_datasets(
-                    source, target, classifier if spec.graph_filter else None, None, embedding, action_embedding,
-                    config=graph_cfg, keep_at_least=xi_g,
+                    source, target, corrected.graph_scores, None, embedding, action_embedding,
+                    config=graph_cfg, keep_at_least=corrected.keep_at_least,
                 )  # fmt: skip
-                log.graph_eta = log.graph_info.eta if xi_g is not None else None
+                log.graph_eta = log.graph_info.eta if corrected.keep_at_least is not None else None
                 policy = GraphBehaviourPolicy(
                     graph, None, learner.as_policy(config.collect_deterministic, rng), rng,
                     action_embedding=graph.action_embedding,
                 )  # fmt: skip
-            elif spec.collector == "policy":
+            elif isinstance(spec.collector, PolicyCollector):
                 policy = learner.as_policy(config.collect_deterministic, rng)
             if policy is not None:
                 keys = (config.collision_key,) if config.collision_key else ()
                 new = collect(env, policy, config.steps_per_iteration, rng, info_keys=keys)
                 target = target.concat(new)
                 log.collected(new, config.collision_key, policy)
-        with clock("learner"):  # lines 6–7: relabel source rewards with the current classifiers, train offline
-            log.learner = learner.fit(training_data(), config.learner_steps_per_iteration, rng)
+        with clock("learner"):  # lines 6–7: the corrected source and the grown target data, train offline
+            log.learner = train(corrected, config.learner_steps_per_iteration)
         log.evaluation(k, learner, eval_env_, rng, clock, on_iteration)
     return TransferResult(log.record(), clock.totals, learner, target, classifier, graph)
 

@@ -1,0 +1,434 @@
+"""The source correction as one part: how a method turns the domain classifiers into learner data and a graph η.
+
+A method's use of the classifiers is one frozen :class:`SourceCorrection` — :class:`RawRewards`, :class:`Eq14`
+(the paper's relabelling, optionally only on target-supported pairs), :class:`Bounded` (this project's filter and
+reward corrections, relative η) or :class:`CriticWeights` (H2O). Algorithm 2 makes one :class:`SourceCorrector`
+per run and calls it ONCE per iteration, right after line 4 has (re)trained the classifiers; the call scores the
+source data once (eq. 14's Δr, and q_SAS only if something needs it) and returns a :class:`CorrectedSource`,
+which gives
+
+* the graph builder its η filter (:attr:`CorrectedSource.graph_scores`, :attr:`CorrectedSource.keep_at_least`;
+  Algorithm 1 line 7), and
+* after line 5's collection, the learner's source data and the relabelling's diagnostics
+  (:meth:`CorrectedSource.learner_source`; line 6).
+
+The second step takes the target data *after* the collection, because the support gate and the target-quantile
+filter read them; the classifiers do not change in between, so Δr of the call serves both. The array arithmetic
+stays in the pure functions of :mod:`shiftrl.corrections`; this module feeds them. It knows nothing of
+:mod:`shiftrl.transfer` (imports flow transfer → correction → corrections).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import ClassVar, Protocol
+
+import numpy as np
+
+from shiftrl.corrections import (
+    DELTA_SUPPORTS,
+    CorrectionConfig,
+    DeltaSupport,
+    GraphEta,
+    RewardCorrection,
+    SourceFilter,
+    correct_delta_reward,
+    dynamics_ratio_weights,
+    pair_support_mask,
+    source_filter_mask,
+    support_gated_delta,
+)
+from shiftrl.data import TransitionDataset
+from shiftrl.graph import ActionEmbedding, Embedding, GraphConfig, make_action_embedding, make_embedding
+from shiftrl.learners.common import CRITIC_WEIGHT
+
+__all__ = [
+    "H2O_CLIP",
+    "Bounded",
+    "CorrectedSource",
+    "CriticWeights",
+    "Eq14",
+    "RawRewards",
+    "Scorer",
+    "SourceCorrection",
+    "SourceCorrector",
+    "correct_source",
+    "relabel_source",
+    "target_support",
+]
+
+H2O_CLIP = (1e-5, 1.0)
+"""[low, high] of ``h2o``'s dynamics-ratio weights: the clip of H2O's authors' code (``clip_dynamics_ratio_min``
+/ ``_max``). High = 1: a source transition never weighs more than a target one."""
+
+
+class Scorer(Protocol):
+    """What a correction asks of the domain classifiers (``shiftrl.classifiers.DomainClassifier``)."""
+
+    def delta_reward(self, observations: np.ndarray, actions: np.ndarray, next_observations: np.ndarray) -> np.ndarray:
+        """Eq. 14's Δr per transition."""
+        ...
+
+    def prob_target(self, observations: np.ndarray, actions: np.ndarray, next_observations: np.ndarray) -> np.ndarray:
+        """q_SAS(target | s, a, s') per transition."""
+        ...
+
+
+def _score(kind: str, data: TransitionDataset, classifier: Scorer) -> np.ndarray:
+    args = (data.observations, data.actions, data.next_observations)
+    return classifier.delta_reward(*args) if kind == "delta_r" else classifier.prob_target(*args)
+
+
+# ------------------------------------------------------------------------------------------------ the parts
+@dataclass(frozen=True, kw_only=True)
+class SourceCorrection:
+    """The use of the classifiers shared by every correction: Algorithm 1 line 7's η filter of the graph."""
+
+    graph_filter: bool = True
+    """Filter the source transitions entering the graph by q_SAS > η (``False``: all enter, as ``ours-no-filter``)."""
+
+    uses_delta: ClassVar[bool] = False
+    """Whether the learner's source data need eq. 14's Δr (then the per-iteration call computes it)."""
+
+    def needs_classifier(self, builds_graph: bool) -> bool:
+        """Whether a method with this correction trains the classifiers (``builds_graph``: its collector's)."""
+        return self.uses_delta or (builds_graph and self.graph_filter)
+
+    def resolve(self, base: CorrectionConfig) -> SourceCorrection:
+        """This correction with the run's :class:`CorrectionConfig` filled in (only :class:`Bounded` reads it)."""
+        return self
+
+    @property
+    def keep_at_least(self) -> float | None:
+        """ξ_g of the relative η (None: Algorithm 1's absolute η)."""
+        return None
+
+    @property
+    def support_gated(self) -> bool:
+        """Whether Δr is added only on source pairs the target data hold (needs the run's support index)."""
+        return False
+
+    def correct(
+        self,
+        source: TransitionDataset,
+        delta: np.ndarray | None,
+        target: TransitionDataset,
+        scores: _SourceScores,
+        supported: np.ndarray | None,
+    ) -> tuple[TransitionDataset, dict[str, float]]:
+        """Line 6: the learner's source data and diagnostics (``delta`` is Δr on ``source`` if ``uses_delta``)."""
+        return source, {}
+
+    def weigh_target(self, target: TransitionDataset) -> TransitionDataset:
+        """The target part of the learner's data (only :class:`CriticWeights` marks it)."""
+        return target
+
+
+@dataclass(frozen=True, kw_only=True)
+class RawRewards(SourceCorrection):
+    """Source rewards as they are: the learner's data use no classifier (``source``, ``ours-no-reward-mod``)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Eq14(SourceCorrection):
+    """The paper's relabelling r + Δr of eq. 3/14 (§4.1, Algorithm 2 line 6) and the absolute η."""
+
+    support: DeltaSupport = "everywhere"
+    """Where Δr is added: ``everywhere`` (as printed) or ``target-pairs`` (only on source transitions whose pair
+    (φ(s), a) the target data hold, with φ of the method's graph config; :func:`support_gated_delta`)."""
+
+    uses_delta: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        if self.support not in DELTA_SUPPORTS:
+            raise ValueError(f"support: unknown choice {self.support!r} (valid: {', '.join(DELTA_SUPPORTS)})")
+
+    @property
+    def support_gated(self) -> bool:
+        return self.support == "target-pairs"
+
+    def correct(
+        self,
+        source: TransitionDataset,
+        delta: np.ndarray | None,
+        target: TransitionDataset,
+        scores: _SourceScores,
+        supported: np.ndarray | None,
+    ) -> tuple[TransitionDataset, dict[str, float]]:
+        assert delta is not None  # uses_delta: the call computed it
+        if not self.support_gated:
+            return _relabelled(source, delta, None), {}
+        if supported is None:
+            raise ValueError("supported: a correction with support='target-pairs' needs the run's support index")
+        return _relabelled(source, delta, supported), {"relabel_supported": float(supported.mean())}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Bounded(SourceCorrection):
+    """This project's bounded use of the classifiers (docs/method.md, "Bounded uses"): the run's
+    :class:`CorrectionConfig` with this method's ablation — a filter of the learner's source data, a reward-scale
+    Δr over the kept transitions, and the relative η."""
+
+    reward: RewardCorrection | None = None
+    """The ablation's ``CorrectionConfig.reward`` (None: the run's)."""
+    source_filter: SourceFilter | None = None
+    """The ablation's ``CorrectionConfig.source_filter`` (None: the run's)."""
+    graph_eta: GraphEta | None = None
+    """The ablation's ``CorrectionConfig.graph_eta`` (None: the run's)."""
+    config: CorrectionConfig | None = None
+    """The resolved config (:meth:`resolve` sets it from the run's; None before)."""
+
+    uses_delta: ClassVar[bool] = True
+
+    def config_for(self, base: CorrectionConfig) -> CorrectionConfig:
+        """``base`` with this ablation's fields."""
+        fields = {"reward": self.reward, "source_filter": self.source_filter, "graph_eta": self.graph_eta}
+        return replace(base, **{k: v for k, v in fields.items() if v is not None})
+
+    def resolve(self, base: CorrectionConfig) -> Bounded:
+        return replace(self, config=self.config_for(base))
+
+    @property
+    def _config(self) -> CorrectionConfig:
+        if self.config is None:
+            raise ValueError("Bounded: resolve(run's CorrectionConfig) first")
+        return self.config
+
+    @property
+    def keep_at_least(self) -> float | None:
+        # The relative η: keep at least the top ξ_g of the source by q_SAS.
+        return self._config.graph_xi if self._config.graph_eta == "relative" else None
+
+    def correct(
+        self,
+        source: TransitionDataset,
+        delta: np.ndarray | None,
+        target: TransitionDataset,
+        scores: _SourceScores,
+        supported: np.ndarray | None,
+    ) -> tuple[TransitionDataset, dict[str, float]]:
+        assert delta is not None  # uses_delta: the call computed it
+        return _bounded(source, delta, target, scores, self._config)
+
+
+@dataclass(frozen=True, kw_only=True)
+class CriticWeights(SourceCorrection):
+    """H2O (Niu et al. 2022): raw source rewards; the source Bellman errors weighed by clip(exp(Δr))."""
+
+    clip: tuple[float, float] = H2O_CLIP
+    """[low, high] of the weights (:func:`dynamics_ratio_weights`)."""
+
+    uses_delta: ClassVar[bool] = True
+
+    def correct(
+        self,
+        source: TransitionDataset,
+        delta: np.ndarray | None,
+        target: TransitionDataset,
+        scores: _SourceScores,
+        supported: np.ndarray | None,
+    ) -> tuple[TransitionDataset, dict[str, float]]:
+        assert delta is not None  # uses_delta: the call computed it
+        weights = dynamics_ratio_weights(delta, *self.clip)
+        out = source.with_infos(**{CRITIC_WEIGHT: weights.astype(np.float32)})
+        return out, {"critic_weight_mean": float(weights.mean()), "critic_weight_min": float(weights.min())}
+
+    def weigh_target(self, target: TransitionDataset) -> TransitionDataset:
+        # Target transitions count fully (and concat keeps only the info columns both parts share).
+        return target.with_infos(**{CRITIC_WEIGHT: np.ones(len(target), dtype=np.float32)})
+
+
+# ------------------------------------------------------------------------------------------- the arithmetic
+def _relabelled(source: TransitionDataset, delta: np.ndarray, supported: np.ndarray | None) -> TransitionDataset:
+    if supported is not None:
+        delta = support_gated_delta(delta, supported).astype(np.float32)
+    return source.with_rewards(source.rewards + delta)
+
+
+def _bounded(
+    source: TransitionDataset,
+    delta: np.ndarray,
+    target: TransitionDataset,
+    scores: _SourceScores,
+    correction: CorrectionConfig,
+) -> tuple[TransitionDataset, dict[str, float]]:
+    """:func:`correct_source` on a Δr already computed (``scores`` gives q_SAS on the source and the target's)."""
+    if correction.source_filter == "none":
+        kept = np.arange(len(source))
+    else:
+        score = delta if correction.filter_score == "delta_r" else scores.prob_target_source()
+        # Only the target-quantile filter looks at the target data's scores.
+        target_score = (
+            _score(correction.filter_score, target, scores.classifier)
+            if correction.source_filter == "target-quantile"
+            else None
+        )
+        mask = source_filter_mask(
+            correction.source_filter, score, target_score, xi=correction.xi, quantile=correction.target_quantile
+        )
+        kept = np.flatnonzero(mask)
+    kept_source = source.subset(kept)
+    added = correct_delta_reward(correction.reward, delta[kept], kept_source.rewards)
+    out = kept_source.with_rewards(kept_source.rewards + added.astype(np.float32))
+    info = {
+        "relabel_kept": float(len(kept)),
+        "relabel_delta_mean": float(delta.mean()),
+        "relabel_correction_mean": float(added.mean()),
+        "relabel_correction_min": float(added.min()),
+        "relabel_correction_max": float(added.max()),
+    }
+    return out, info
+
+
+def relabel_source(
+    source: TransitionDataset, classifier: Scorer, supported: np.ndarray | None = None
+) -> TransitionDataset:
+    """Algorithm 2 line 6: source transitions with rewards r + Δr (eq. 3, estimated by eq. 14).
+
+    ``supported`` (bool, one per source transition; see :func:`target_support`) adds Δr only where it is True.
+    """
+    delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
+    return _relabelled(source, delta, supported)
+
+
+def correct_source(
+    source: TransitionDataset,
+    target: TransitionDataset,
+    classifier: Scorer,
+    correction: CorrectionConfig,
+) -> tuple[TransitionDataset, dict[str, float]]:
+    """Algorithm 2 line 6 for the bounded methods: the kept source transitions with r + corrected Δr.
+
+    First the learner's filter keeps the source transitions that look most plausible in the target, then Δr
+    (eq. 14) is corrected over the *kept* ones (:mod:`shiftrl.corrections`). The order matters: centred over all
+    source transitions, the correction of the kept — above-average — half would be positive on average, a constant
+    bonus per step that turns wandering into the optimum in a task with a step penalty (gridworld: every seed
+    scored −50 that way); centred over the kept ones it adds nothing on average. Returns the data and diagnostics:
+    ``relabel_kept`` (transitions kept), ``relabel_delta_mean`` (mean eq. 14 Δr over all source transitions) and
+    ``relabel_correction_{mean,min,max}`` (of what was added to the kept rewards).
+    """
+    delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
+    return _bounded(source, delta, target, _SourceScores(source, classifier), correction)
+
+
+# ----------------------------------------------------------------------------------------- support index
+def _pair_keys(data: TransitionDataset, embedding: Embedding, actions: ActionEmbedding | None) -> np.ndarray:
+    """(N, 2) int64: φ(s) key and action key of every transition (Discrete actions are their own key)."""
+    state = embedding.keys(data.observations)
+    action = data.actions.astype(np.int64) if actions is None else actions.keys(data.actions)
+    return np.stack([state, action.reshape(-1)], axis=1)
+
+
+def target_support(source: TransitionDataset, target: TransitionDataset, graph: GraphConfig) -> np.ndarray:
+    """(N_source,) bool: the source transitions whose pair (φ(s), a) occurs in the target data.
+
+    φ is the embedding ``graph`` names (identity keys, or K-bins fitted here on the source's observations and
+    next observations and the target's observations); Box actions are binned the same way.
+    """
+    return _TargetSupport(source, target, graph)(target)
+
+
+class _TargetSupport:
+    """:func:`target_support` for one run, whose source is fixed and whose target data only grow by appending.
+
+    φ (and the action bins) are fitted once, on the source and the initial target data, so the source's keys are
+    computed once — hashing 100k one-hot rows of 693 cells takes seconds, and a run relabels 11 times — and each
+    call keys only the target rows added since the previous one. With identity keys (the gridworld) this equals
+    :func:`target_support` exactly; with K-bins the bins are the initial data's.
+    """
+
+    def __init__(self, source: TransitionDataset, target: TransitionDataset, graph: GraphConfig) -> None:
+        self.embedding = make_embedding(graph)
+        self.embedding.fit(np.concatenate([source.observations, source.next_observations, target.observations]))
+        self.actions = None
+        if not source.is_discrete:
+            self.actions = make_action_embedding(graph).fit(np.concatenate([source.actions, target.actions]))
+        self.source_keys = _pair_keys(source, self.embedding, self.actions)
+        self.target_keys = np.zeros((0, 2), dtype=np.int64)
+
+    def __call__(self, target: TransitionDataset) -> np.ndarray:
+        n = len(self.target_keys)
+        if len(target) < n:
+            raise ValueError(f"target: expected at least the {n} transitions seen before, got {len(target)}")
+        if len(target) > n:  # only the appended rows are new
+            added = target.subset(np.arange(n, len(target)))
+            self.target_keys = np.concatenate([self.target_keys, _pair_keys(added, self.embedding, self.actions)])
+        return pair_support_mask(self.source_keys, self.target_keys)
+
+
+# ------------------------------------------------------------------------------------ one call per iteration
+class _SourceScores:
+    """The classifiers' q_SAS on the source, computed on first use and then reused (the graph and a q_SAS filter
+    both read it); also the graph builder's stand-in classifier (``SupportsProbTarget``) for the same source."""
+
+    def __init__(self, source: TransitionDataset, classifier: Scorer) -> None:
+        self.source, self.classifier = source, classifier
+        self._prob: np.ndarray | None = None
+
+    def prob_target_source(self) -> np.ndarray:
+        if self._prob is None:
+            self._prob = _score("q_sas", self.source, self.classifier)
+        return self._prob
+
+    def prob_target(self, observations: np.ndarray, actions: np.ndarray, next_observations: np.ndarray) -> np.ndarray:
+        if observations is not self.source.observations:  # a stand-in for this source only
+            raise ValueError("prob_target: these scores are of the run's source data only")
+        return self.prob_target_source()
+
+
+class CorrectedSource:
+    """What one :class:`SourceCorrector` call returns: the η filter for the graph (line 5) and, once the collection
+    has grown the target data, the learner's source data (line 6)."""
+
+    def __init__(
+        self,
+        correction: SourceCorrection,
+        source: TransitionDataset,
+        classifier: Scorer | None,
+        support: _TargetSupport | None,
+    ) -> None:
+        self.correction, self.source, self.support = correction, source, support
+        self.scores = _SourceScores(source, classifier) if classifier is not None else None
+        # Eq. 14's Δr on the source: once per call, for whatever of the learner's correction needs it.
+        self.delta: np.ndarray | None = None
+        if correction.uses_delta and classifier is not None:
+            self.delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
+
+    @property
+    def graph_scores(self) -> _SourceScores | None:
+        """q_SAS for Algorithm 1 line 7's filter (None: every source transition enters the graph)."""
+        return self.scores if self.correction.graph_filter else None
+
+    @property
+    def keep_at_least(self) -> float | None:
+        """ξ_g for ``TransitionGraph.from_datasets`` (None: the absolute η as printed)."""
+        return self.correction.keep_at_least
+
+    def learner_source(self, target: TransitionDataset) -> tuple[TransitionDataset, dict[str, float]]:
+        """Line 6: the learner's source data and the relabelling's diagnostics, against the target data so far."""
+        if self.scores is None:  # a method without classifiers trains on the source as it is
+            return self.source, {}
+        supported = self.support(target) if self.support is not None else None
+        return self.correction.correct(self.source, self.delta, target, self.scores, supported)
+
+
+class SourceCorrector:
+    """A method's :class:`SourceCorrection` for one run: call it once per Algorithm 2 iteration.
+
+    ``graph`` names φ for a support-gated correction; the index of the source's pairs is built once, on the source
+    and the initial target data (:class:`_TargetSupport`).
+    """
+
+    def __init__(
+        self,
+        correction: SourceCorrection,
+        base: CorrectionConfig,
+        source: TransitionDataset,
+        target: TransitionDataset,
+        graph: GraphConfig,
+    ) -> None:
+        self.correction, self.source = correction.resolve(base), source
+        self.support = _TargetSupport(source, target, graph) if self.correction.support_gated else None
+
+    def __call__(self, classifier: Scorer | None) -> CorrectedSource:
+        return CorrectedSource(self.correction, self.source, classifier, self.support)
