@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from shiftrl.correction import Bounded, Eq14, SourceCorrector
 from shiftrl.corrections import CorrectionConfig, top_fraction_mask
 from shiftrl.data import TransitionDataset
 from shiftrl.envs.gridworld import GridWorld
@@ -17,7 +18,6 @@ from shiftrl.transfer import (
     DEFER_EVIDENCE,
     METHODS,
     SUPPORT,
-    MethodSpec,
     TransferConfig,
     _TargetSupport,
     compose_training_data,
@@ -91,8 +91,8 @@ def test_target_support_uses_the_graph_embedding_and_action_bins() -> None:
 
 
 def test_delta_support_must_be_a_known_choice() -> None:
-    with pytest.raises(ValueError, match="delta_support: unknown choice 'somewhere'"):
-        MethodSpec(True, True, reward_mod=True, collector="graph", delta_support="somewhere")
+    with pytest.raises(ValueError, match="support: unknown choice 'somewhere'"):
+        Eq14(support="somewhere")  # type: ignore[arg-type]
 
 
 def test_target_ratio_repeats_target_data() -> None:
@@ -155,16 +155,16 @@ def test_bounded_methods_use_the_correction_config() -> None:
     assert METHODS["ours-filtered-standardized"].correction_config(base) == replace(base, reward="standardized")
     assert METHODS["ours-filtered-clipped"].correction_config(base) == replace(base, reward="clipped")
     assert METHODS["ours-filtered-absolute-eta"].correction_config(base) == replace(base, graph_eta="absolute")
-    assert METHODS["darc-filtered"].collector == "policy" and METHODS["darc-filtered"].needs_classifier
+    assert METHODS["darc-filtered"].collector.kind == "policy" and METHODS["darc-filtered"].needs_classifier
     defer = METHODS["ours-filtered-defer"]
-    assert defer.correction_config(base) == base and defer.collector == "graph"
+    assert defer.correction_config(base) == base and defer.collector.kind == "graph"
     graph = GraphConfig(alpha=0.5)
     assert defer.graph_config(graph) == replace(graph, min_evidence=DEFER_EVIDENCE) and DEFER_EVIDENCE > 1
     noisy = METHODS["ours-filtered-defer-stochastic"]
-    assert noisy.correction_config(base) == base and noisy.collector == "graph"
+    assert noisy.correction_config(base) == base and noisy.collector.kind == "graph"
     assert noisy.graph_config(graph) == replace(graph, min_evidence=DEFER_EVIDENCE, min_evidence_when="stochastic")
     supported = METHODS["ours-filtered-supported"]
-    assert supported.correction_config(base) == base and supported.collector == "graph"
+    assert supported.correction_config(base) == base and supported.collector.kind == "graph"
     assert supported.graph_config(graph) == replace(
         noisy.graph_config(graph), policy_support=SUPPORT, policy_support_when="stochastic"
     )
@@ -192,12 +192,12 @@ def test_bounded_methods_use_the_correction_config() -> None:
 
 
 def test_method_table() -> None:
-    assert METHODS["source"].collector == "none" and not METHODS["source"].needs_classifier
-    assert METHODS["target"].collector == "policy" and not METHODS["target"].use_source
-    assert METHODS["darc"].reward_mod and METHODS["darc"].collector == "policy"
-    assert METHODS["ours"].reward_mod and METHODS["ours"].collector == "graph"
+    assert METHODS["source"].collector.kind == "none" and not METHODS["source"].needs_classifier
+    assert METHODS["target"].collector.kind == "policy" and not METHODS["target"].use_source
+    assert METHODS["darc"].correction == Eq14() and METHODS["darc"].collector.kind == "policy"
+    assert METHODS["ours"].correction == Eq14() and METHODS["ours"].collector.kind == "graph"
     assert METHODS["ours-no-intrinsic"].graph_config(GraphConfig()).alpha == 0.0
-    assert not METHODS["ours-no-filter"].graph_filter and METHODS["ours-no-filter"].needs_classifier
+    assert not METHODS["ours-no-filter"].correction.graph_filter and METHODS["ours-no-filter"].needs_classifier
     assert METHODS["ours-no-reward-mod"].needs_classifier  # the η filter still needs q_SAS
 
 
@@ -369,3 +369,65 @@ def test_run_cached_support_equals_target_support_as_the_target_grows() -> None:
         assert np.array_equal(cached(grown), target_support(source, grown, graph))
     with pytest.raises(ValueError, match=r"target: expected at least the \d+ transitions seen before, got 10"):
         cached(target.subset(np.arange(10)))
+
+
+class CountingClassifier(StubClassifier):
+    """:class:`StubClassifier` that counts its calls on the source data, per score."""
+
+    def __init__(self, source: TransitionDataset) -> None:
+        self.source, self.calls = source, {"delta_reward": 0, "prob_target": 0}
+
+    def _count(self, name: str, observations: np.ndarray) -> None:
+        self.calls[name] += observations is self.source.observations
+
+    def delta_reward(self, observations: np.ndarray, actions: np.ndarray, next_observations: np.ndarray) -> np.ndarray:
+        self._count("delta_reward", observations)
+        return super().delta_reward(observations, actions, next_observations)
+
+    def prob_target(self, observations: np.ndarray, actions: np.ndarray, next_observations: np.ndarray) -> np.ndarray:
+        self._count("prob_target", observations)
+        return super().prob_target(observations, actions, next_observations)
+
+
+@pytest.mark.parametrize("method", ["ours", "ours-filtered", "ours-supported-dr", "h2o"])
+def test_one_correction_call_scores_the_source_once_for_the_learner_and_the_graph(method: str) -> None:
+    source, target = tiny(6, 1.0), tiny(2, 5.0)
+    spec = METHODS[method]
+    # A q_SAS filter reads the source's q_SAS too: it must share the graph's.
+    base = CorrectionConfig(filter_score="q_sas")
+    corrector = SourceCorrector(spec.correction, base, source, target, GraphConfig(embedding="identity"))
+    counting = CountingClassifier(source)
+    corrected = corrector(counting)  # type: ignore[arg-type]
+    if corrected.graph_scores is not None:  # what TransitionGraph.from_datasets reads
+        corrected.graph_scores.prob_target(source.observations, source.actions, source.next_observations)
+    corrected.learner_source(target.concat(tiny(3, 5.0)))  # after the collection: the grown target data
+    assert counting.calls["delta_reward"] == 1
+    assert counting.calls["prob_target"] == (spec.collector.kind == "graph" or isinstance(spec.correction, Bounded))
+
+
+@pytest.mark.parametrize("method", ["ours-filtered", "darc", "ours-supported-dr", "h2o", "source"])
+def test_run_transfer_calls_the_correction_once_per_iteration(method: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    from shiftrl.classifiers import DomainClassifier
+
+    calls: list[int] = []  # per correction call, the Δr computations on the source since the previous call
+    deltas = [0]
+    call, delta_reward = SourceCorrector.__call__, DomainClassifier.delta_reward
+
+    def counted_call(self: SourceCorrector, classifier: object) -> object:
+        calls.append(deltas[0])
+        deltas[0] = 0
+        return call(self, classifier)  # type: ignore[arg-type]
+
+    def counted_delta(self: DomainClassifier, observations: np.ndarray, *args: np.ndarray) -> np.ndarray:
+        deltas[0] += len(observations) == len(source)
+        return delta_reward(self, observations, *args)
+
+    monkeypatch.setattr(SourceCorrector, "__call__", counted_call)
+    monkeypatch.setattr(DomainClassifier, "delta_reward", counted_delta)
+    cfg = replace(SMOKE.transfer, method=method, iterations=2)
+    source = make_source_data(SMOKE, 0)
+    run_transfer(source, GridWorld("paper:target"), make_target_data(SMOKE, 0), cfg, 0)
+    calls.append(deltas[0])
+    assert len(calls) == 1 + cfg.iterations + 1  # the initial training, then once per iteration
+    expected = 0 if method == "source" else 1  # one Δr per call, made by the call itself
+    assert calls[1:] == [expected] * (cfg.iterations + 1)
