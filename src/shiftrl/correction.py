@@ -182,8 +182,12 @@ class Bounded(SourceCorrection):
 
     def config_for(self, base: CorrectionConfig) -> CorrectionConfig:
         """``base`` with this ablation's fields."""
-        fields = {"reward": self.reward, "source_filter": self.source_filter, "graph_eta": self.graph_eta}
-        return replace(base, **{k: v for k, v in fields.items() if v is not None})
+        return replace(
+            base,
+            reward=base.reward if self.reward is None else self.reward,
+            source_filter=base.source_filter if self.source_filter is None else self.source_filter,
+            graph_eta=base.graph_eta if self.graph_eta is None else self.graph_eta,
+        )
 
     def resolve(self, base: CorrectionConfig) -> Bounded:
         return replace(self, config=self.config_for(base))

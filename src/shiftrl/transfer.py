@@ -174,9 +174,9 @@ PRINTED_GRAPH = _printed(*SAFE_COLLECTION)
 
 _BOTH, _SOURCE, _TARGET = DataUse(source=True, target=True), DataUse(True, False), DataUse(False, True)
 _POLICY = PolicyCollector()
-_DEFER = {"min_evidence": DEFER_EVIDENCE}
-_NOISY = {**_DEFER, "min_evidence_when": "stochastic"}
-_VETO = {**_NOISY, "policy_support": SUPPORT, "policy_support_when": "stochastic"}
+_THIN_GRAPH: dict[str, Any] = {"min_evidence": DEFER_EVIDENCE}
+_NOISY_GRAPH: dict[str, Any] = {**_THIN_GRAPH, "min_evidence_when": "stochastic"}
+_VETO_GRAPH: dict[str, Any] = {**_NOISY_GRAPH, "policy_support": SUPPORT, "policy_support_when": "stochastic"}
 
 
 def _ours(correction: SourceCorrection | None = None, **graph: Any) -> MethodSpec:
@@ -216,11 +216,11 @@ METHODS: dict[str, MethodSpec] = {
     # shares one learner (AWAC), so the comparison isolates how each uses the classifiers' evidence.
     "h2o": _darc(CriticWeights()),
     # The graph defers to the learned policy where its greedy pair rests on too few transitions (GraphConfig.min_evidence).
-    "ours-filtered-defer": _ours(Bounded(), **_DEFER),
+    "ours-filtered-defer": _ours(Bounded(), **_THIN_GRAPH),
     # ... only where its p̂ shows noise (GraphConfig.min_evidence_when = "stochastic").
-    "ours-filtered-defer-stochastic": _ours(Bounded(), **_NOISY),
+    "ours-filtered-defer-stochastic": _ours(Bounded(), **_NOISY_GRAPH),
     # ... and, there, also where the learned policy does not support the graph's action (GraphConfig.policy_support).
-    "ours-filtered-supported": _ours(Bounded(), **_VETO),
+    "ours-filtered-supported": _ours(Bounded(), **_VETO_GRAPH),
     # Eq. 14's Δr only where the target data hold (φ(s), a) (docs/method.md, "Δr only where the target identifies
     # it"); darc-supported-dr is the same change to the baseline, so that the two can be compared fairly.
     "ours-supported-dr": _ours(Eq14(support="target-pairs")),
