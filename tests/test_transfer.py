@@ -398,7 +398,7 @@ def test_one_correction_call_scores_the_source_once_for_the_learner_and_the_grap
     corrector = SourceCorrector(spec.correction, base, source, target, GraphConfig(embedding="identity"))
     counting = CountingClassifier(source)
     corrected = corrector(counting)  # type: ignore[arg-type]
-    if corrected.graph_scores is not None:  # what TransitionGraph.from_datasets reads
+    if spec.collector.kind == "graph" and corrected.graph_scores is not None:  # what from_datasets reads
         corrected.graph_scores.prob_target(source.observations, source.actions, source.next_observations)
     corrected.learner_source(target.concat(tiny(3, 5.0)))  # after the collection: the grown target data
     assert counting.calls["delta_reward"] == 1
