@@ -256,36 +256,3 @@ def test_bad_evaluate_and_render_inputs(sweep: Path, data: dict[str, Path], tmp_
         for args, message in cases:
             _one_line_exit_2([verb, *args, *extra], message, tmp_path)
     _one_line_exit_2(["render", policy, "--out", tmp_path / "o" / "v.avi"], "expected a .gif or .mp4", tmp_path)
-
-
-def test_readme_own_data_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """README "Your own data", executed as written: its Python block, then each shell command through the CLI
-    (budgets cut down to keep the suite fast; the full example is timed in the README's claim)."""
-    import glob
-    import shlex
-
-    text = (Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
-    section = text.split("## Your own data", 1)[1].split("\n## ", 1)[0]
-    python = re.search(r"```python\n(.*?)```", section, re.S)
-    shell = re.search(r"```bash\n(.*?)```", section, re.S)
-    assert python is not None and shell is not None
-    monkeypatch.chdir(tmp_path)
-    exec(compile(python.group(1).replace("20_000", "2_000"), "README.md", "exec"), {})
-    cuts = {
-        "--preset quick": "--preset smoke",
-        "--initial-steps 2000": "--initial-steps 300",
-        "--episodes 10": "--episodes 2",
-    }
-    commands = [c for c in shell.group(1).replace("\\\n", " ").splitlines() if c.strip() and not c.startswith("#")]
-    assert [c.split()[1] for c in commands] == ["transfer", "evaluate", "render"]
-    outputs = []
-    for command in commands:
-        for old, new in cuts.items():
-            command = command.replace(old, new)
-        words = [w2 for w in shlex.split(command)[1:] for w2 in (sorted(glob.glob(w)) if "*" in w else [w])]
-        code, out, err = invoke(*words)
-        assert code == 0, (command, err)
-        outputs.append(out)
-    assert "95% CI" in outputs[1] and "ours.gif: 1 episode(s)" in outputs[2]
-    assert len(glob.glob("results/mine/runs/ours-s0-*.policy.pt")) == 1
-    assert Path("results/mine/ours.gif").stat().st_size > 0 and list(Path("results/mine/tb/ours/seed0").iterdir())

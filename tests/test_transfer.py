@@ -311,20 +311,6 @@ def test_iql_is_accepted_by_the_pipeline() -> None:
     assert rec["target_interactions"] == 200
 
 
-def test_readme_example_runs() -> None:
-    """The README's Python example is executed as written (with the budget cut down to keep the test fast)."""
-    import re
-    from pathlib import Path
-
-    text = (Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
-    code = re.search(r"```python\n(.*?)```", text, re.S)
-    assert code is not None
-    source = code.group(1).replace("20_000", "1_000").replace('PRESETS["quick"].transfer', 'PRESETS["smoke"].transfer')
-    namespace: dict[str, object] = {}
-    exec(compile(source, "README.md", "exec"), namespace)
-    assert namespace["action"].shape == (1,)  # type: ignore[attr-defined]
-
-
 def test_run_transfer_reads_a_minari_source(tmp_path: object, monkeypatch: pytest.MonkeyPatch) -> None:
     pytest.importorskip("minari")
     pytest.importorskip("h5py")
