@@ -886,6 +886,40 @@ def test_action_embedding_decodes_to_mean_data_action() -> None:
     np.testing.assert_allclose(ae.decode(np.array([unseen])), [[-0.45, -0.375]], atol=1e-6)
 
 
+def test_action_embedding_on_a_projection_merges_along_the_main_direction() -> None:
+    # Four actions on the diagonal of a 3-D box, two near each end: the first principal component is the
+    # diagonal, so 2 bins on it give 2 keys (not the 2³ cells of per-dimension K-bins), each decoding to the
+    # mean of its pair of actions.
+    acts = np.array(
+        [[-0.9, -0.8, -1.0], [-0.7, -0.8, -0.6], [0.6, 0.7, 0.8], [1.0, 0.9, 0.8]],
+        dtype=np.float32,
+    )
+    ae = ActionEmbedding(n_bins=2, strategy="uniform", n_components=1).fit(acts)
+    assert ae.act_dim == 3
+    keys = ae.record(acts)
+    assert keys[0] == keys[1] and keys[2] == keys[3] and keys[0] != keys[2]
+    np.testing.assert_allclose(ae.decode(keys[[0, 2]]), [[-0.8, -0.8, -0.8], [0.8, 0.8, 0.8]], atol=1e-6)
+    back = ActionEmbedding()
+    back.load_state_dict(ae.state_dict())
+    assert back.n_components == 1 and back.act_dim == 3
+    np.testing.assert_array_equal(back.keys(acts), keys)
+    np.testing.assert_array_equal(back.decode(keys), ae.decode(keys))
+    # a projection's bin does not invert to an action: a key never recorded is an error, not a guess
+    with pytest.raises(ValueError, match="never recorded"):
+        ae.decode(np.array([int(keys.max()) + 1]))
+
+
+def test_make_action_embedding_follows_action_phi() -> None:
+    from shiftrl.graph import make_action_embedding
+
+    assert make_action_embedding(GraphConfig()).n_components is None
+    assert make_action_embedding(GraphConfig(action_phi="pca", action_phi_components=2)).n_components == 2
+    with pytest.raises(ValueError, match="action_phi"):
+        GraphConfig(action_phi="umap")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="action_phi_components"):
+        GraphConfig(action_phi_components=0)
+
+
 @pytest.mark.parametrize("self_loop_bonus", [False, True])
 def test_self_loop_bonus_switch(self_loop_bonus: bool) -> None:
     # Action 0 at state 1 bumps into its wall (1 → 1); action 1 moves on to 2.

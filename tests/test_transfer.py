@@ -391,7 +391,7 @@ def test_one_correction_call_scores_the_source_once_for_the_learner_and_the_grap
     assert counting.calls["prob_target"] == (spec.collector.kind == "graph" or isinstance(spec.correction, Bounded))
 
 
-@pytest.mark.parametrize("method", ["ours-filtered", "darc", "ours-supported-dr", "h2o", "source"])
+@pytest.mark.parametrize("method", ["ours-filtered", "darc", "ours-supported-dr", "h2o", "source", "ours-auto"])
 def test_run_transfer_calls_the_correction_once_per_iteration(method: str, monkeypatch: pytest.MonkeyPatch) -> None:
     from shiftrl.classifiers import DomainClassifier
 
@@ -399,10 +399,10 @@ def test_run_transfer_calls_the_correction_once_per_iteration(method: str, monke
     deltas = [0]
     call, delta_reward = SourceCorrector.__call__, DomainClassifier.delta_reward
 
-    def counted_call(self: SourceCorrector, classifier: object) -> object:
+    def counted_call(self: SourceCorrector, classifier: object, evidence: object = None) -> object:
         calls.append(deltas[0])
         deltas[0] = 0
-        return call(self, classifier)  # type: ignore[arg-type]
+        return call(self, classifier, evidence)  # type: ignore[arg-type]
 
     def counted_delta(self: DomainClassifier, observations: np.ndarray, *args: np.ndarray) -> np.ndarray:
         deltas[0] += len(observations) == len(source)
@@ -417,3 +417,50 @@ def test_run_transfer_calls_the_correction_once_per_iteration(method: str, monke
     assert len(calls) == 1 + cfg.iterations + 1  # the initial training, then once per iteration
     expected = 0 if method == "source" else 1  # one Δr per call, made by the call itself
     assert calls[1:] == [expected] * (cfg.iterations + 1)
+
+
+@pytest.mark.parametrize(
+    ("acc_sa", "like"),
+    [(0.62, "ours"), (0.8999, "ours"), (0.9, "ours-filtered-supported"), (1.0, "ours-filtered-supported")],
+)
+def test_ours_auto_uses_eq14_below_the_accuracy_threshold_and_the_filter_from_it(acc_sa: float, like: str) -> None:
+    source, target, stub = tiny(6, 1.0), tiny(2, 5.0), StubClassifier()
+    evidence = {"acc_sa": acc_sa, "acc_sas": 0.99}
+    auto = compose_training_data(METHODS["ours-auto"], source, target, stub, evidence=evidence)  # type: ignore[arg-type]
+    same = compose_training_data(METHODS[like], source, target, stub)  # type: ignore[arg-type]
+    assert auto.rewards.tolist() == same.rewards.tolist() and len(auto) == len(same)
+    np.testing.assert_array_equal(auto.observations, same.observations)
+    # eq. 14 as printed: 6 source rows + 2 target rows, Δr = −a added; the filter keeps the top half by Δr.
+    assert len(auto) == (8 if like == "ours" else 5)
+
+
+def test_ours_auto_records_its_choice_and_needs_the_evidence() -> None:
+    from shiftrl.correction import EVIDENCE_ACCURACY, ByEvidence
+
+    source, target = tiny(6, 1.0), tiny(2, 5.0)
+    spec = METHODS["ours-auto"]
+    corrector = SourceCorrector(spec.correction, CorrectionConfig(), source, target, GraphConfig(embedding="identity"))
+    for acc, eq14 in ((0.7, 1.0), (EVIDENCE_ACCURACY, 0.0)):
+        corrected = corrector(StubClassifier(), {"acc_sa": acc})  # type: ignore[arg-type]
+        assert isinstance(corrected.correction, Eq14 if eq14 else Bounded)
+        assert corrected.keep_at_least is (None if eq14 else CorrectionConfig().graph_xi)
+        _, info = corrected.learner_source(target)
+        assert info["relabel_eq14"] == eq14 and info["relabel_acc_sa"] == acc
+    with pytest.raises(ValueError, match="acc_sa"):
+        corrector(StubClassifier())  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="finite"):
+        corrector(StubClassifier(), {"acc_sa": float("nan")})  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="threshold"):
+        ByEvidence(threshold=0.5)
+    with pytest.raises(ValueError, match="separated"):
+        ByEvidence(separated=ByEvidence())
+
+
+def test_ours_auto_run_records_the_choice_from_the_recorded_accuracy() -> None:
+    cfg = replace(SMOKE.transfer, method="ours-auto", iterations=2)
+    result = run_transfer(make_source_data(SMOKE, 0), GridWorld("paper:target"), make_target_data(SMOKE, 0), cfg, 0)
+    rows = [r for r in result.record["iterations"] if "relabel_eq14" in r]
+    assert len(rows) == cfg.iterations + 1
+    for row in rows:
+        assert row["relabel_acc_sa"] == row["classifier_acc_sa"]
+        assert row["relabel_eq14"] == float(row["classifier_acc_sa"] < 0.9)

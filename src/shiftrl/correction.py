@@ -20,7 +20,8 @@ stays in the pure functions of :mod:`shiftrl.corrections`; this module feeds the
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 from typing import ClassVar, Protocol
 
 import numpy as np
@@ -43,8 +44,10 @@ from shiftrl.graph import ActionEmbedding, Embedding, GraphConfig, make_action_e
 from shiftrl.learners.common import CRITIC_WEIGHT
 
 __all__ = [
+    "EVIDENCE_ACCURACY",
     "H2O_CLIP",
     "Bounded",
+    "ByEvidence",
     "CorrectedSource",
     "CriticWeights",
     "Eq14",
@@ -56,6 +59,15 @@ __all__ = [
     "relabel_source",
     "target_support",
 ]
+
+EVIDENCE_ACCURACY = 0.9
+"""``ByEvidence.threshold``: at or above this held-out balanced accuracy of q_SA(target | s, a), the two domains'
+(s, a) occupancies barely overlap (fewer than 1 held-out pair in 10 is mistaken for the other domain's), eq. 14's
+ratio of the two classifiers' odds is then estimated where one domain has almost no data, and the bounded
+correction is used instead. Stated before the runs that test it, from the accuracies already recorded: 0.63–0.86
+on the five gridworld layouts (where eq. 14 works), 0.999–1.000 on highway and 0.97–1.00 on the MuJoCo development
+tasks (where eq. 14's Δr is −7 to −8 nats per step; docs/method.md, "Choosing the correction from the
+classifiers' evidence")."""
 
 H2O_CLIP = (1e-5, 1.0)
 """[low, high] of ``h2o``'s dynamics-ratio weights: the clip of H2O's authors' code (``clip_dynamics_ratio_min``
@@ -97,6 +109,11 @@ class SourceCorrection:
     def resolve(self, base: CorrectionConfig) -> SourceCorrection:
         """This correction with the run's :class:`CorrectionConfig` filled in (only :class:`Bounded` reads it)."""
         return self
+
+    def choose(self, evidence: Mapping[str, float]) -> tuple[SourceCorrection, dict[str, float]]:
+        """The correction this iteration uses, given the classifiers' held-out diagnostics, and what to record
+        of the choice (only :class:`ByEvidence` chooses; every other correction is itself, recording nothing)."""
+        return self, {}
 
     @property
     def keep_at_least(self) -> float | None:
@@ -240,6 +257,58 @@ class CriticWeights(SourceCorrection):
     def weigh_target(self, target: TransitionDataset) -> TransitionDataset:
         # Target transitions count fully (and concat keeps only the info columns both parts share).
         return target.with_infos(**{CRITIC_WEIGHT: np.ones(len(target), dtype=np.float32)})
+
+
+@dataclass(frozen=True, kw_only=True)
+class ByEvidence(SourceCorrection):
+    """Eq. 14 where the classifiers' evidence supports it, the bounded correction where it does not: chosen each
+    iteration from q_SA's held-out balanced accuracy (``acc_sa`` of
+    :meth:`shiftrl.classifiers.DomainClassifier.fit` / ``update``).
+
+    Eq. 14 is a difference of two log-odds, log q_SAS/(1 − q_SAS) − log q_SA/(1 − q_SA). It estimates the
+    dynamics ratio p_T(s'|s,a)/p_S(s'|s,a) only where both domains visit (s, a): where q_SA separates them, both
+    odds saturate, their difference is set by extrapolation, and it comes out at several nats per step (highway,
+    MuJoCo). q_SA's held-out accuracy measures that overlap with no reference to rewards or to a task, so the
+    choice is scale-free: below ``threshold`` the ``overlapping`` correction (eq. 14 as printed), at or above it
+    the ``separated`` one (:class:`Bounded`: a filter by Δr's rank, which saturation does not break). Each
+    iteration records ``relabel_eq14`` (1 if eq. 14 was used) and ``relabel_acc_sa``.
+    """
+
+    threshold: float = EVIDENCE_ACCURACY
+    """q_SA held-out balanced accuracy at or above which ``separated`` is used (:data:`EVIDENCE_ACCURACY`)."""
+    overlapping: SourceCorrection = field(default_factory=Eq14)
+    """The correction where the domains' (s, a) overlap (accuracy below ``threshold``): eq. 14 as printed."""
+    separated: SourceCorrection = field(default_factory=Bounded)
+    """The correction where q_SA separates the domains: :class:`Bounded` (the run's :class:`CorrectionConfig`)."""
+
+    uses_delta: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        if not (0.5 < self.threshold <= 1.0):
+            raise ValueError(f"threshold: expected a balanced accuracy in (0.5, 1], got {self.threshold!r}")
+        for name in ("overlapping", "separated"):
+            if isinstance(getattr(self, name), ByEvidence):
+                raise ValueError(f"{name}: expected a correction that does not choose itself, got ByEvidence")
+
+    def needs_classifier(self, builds_graph: bool) -> bool:
+        return True  # the choice reads the classifiers' accuracy
+
+    def resolve(self, base: CorrectionConfig) -> ByEvidence:
+        return replace(self, overlapping=self.overlapping.resolve(base), separated=self.separated.resolve(base))
+
+    @property
+    def support_gated(self) -> bool:
+        return self.overlapping.support_gated or self.separated.support_gated
+
+    def choose(self, evidence: Mapping[str, float]) -> tuple[SourceCorrection, dict[str, float]]:
+        if "acc_sa" not in evidence:
+            raise ValueError("ByEvidence: needs the classifiers' held-out diagnostics (acc_sa), got none")
+        acc = float(evidence["acc_sa"])
+        if not np.isfinite(acc):
+            raise ValueError(f"ByEvidence: acc_sa is {acc!r}, expected a finite accuracy")
+        use_eq14 = acc < self.threshold
+        chosen = self.overlapping if use_eq14 else self.separated
+        return chosen, {"relabel_eq14": float(use_eq14), "relabel_acc_sa": acc}
 
 
 # ------------------------------------------------------------------------------------------- the arithmetic
@@ -392,6 +461,7 @@ class CorrectedSource:
         support: _TargetSupport | None,
     ) -> None:
         self.correction, self.source, self.support = correction, source, support
+        self.choice: dict[str, float] = {}  # what SourceCorrector recorded of a ByEvidence choice
         self.scores = _SourceScores(source, classifier) if classifier is not None else None
         # Eq. 14's Δr on the source: once per call, for whatever of the learner's correction needs it.
         self.delta: np.ndarray | None = None
@@ -413,7 +483,8 @@ class CorrectedSource:
         if self.scores is None:  # a method without classifiers trains on the source as it is
             return self.source, {}
         supported = self.support(target) if self.support is not None else None
-        return self.correction.correct(self.source, self.delta, target, self.scores, supported)
+        data, info = self.correction.correct(self.source, self.delta, target, self.scores, supported)
+        return data, {**info, **self.choice}
 
 
 class SourceCorrector:
@@ -434,5 +505,10 @@ class SourceCorrector:
         self.correction, self.source = correction.resolve(base), source
         self.support = _TargetSupport(source, target, graph) if self.correction.support_gated else None
 
-    def __call__(self, classifier: Scorer | None) -> CorrectedSource:
-        return CorrectedSource(self.correction, self.source, classifier, self.support)
+    def __call__(self, classifier: Scorer | None, evidence: Mapping[str, float] | None = None) -> CorrectedSource:
+        """This iteration's corrected source; ``evidence`` is the classifiers' latest held-out diagnostics (the
+        dict ``DomainClassifier.fit`` / ``update`` returned), which a :class:`ByEvidence` correction reads."""
+        correction, choice = self.correction.choose({} if evidence is None else evidence)
+        corrected = CorrectedSource(correction, self.source, classifier, self.support)
+        corrected.choice = choice
+        return corrected

@@ -21,6 +21,7 @@ from shiftrl.classifiers import ClassifierConfig, DomainClassifier
 from shiftrl.correction import (
     H2O_CLIP,
     Bounded,
+    ByEvidence,
     CorrectedSource,
     CriticWeights,
     Eq14,
@@ -177,6 +178,13 @@ _POLICY = PolicyCollector()
 _THIN_GRAPH: dict[str, Any] = {"min_evidence": DEFER_EVIDENCE}
 _NOISY_GRAPH: dict[str, Any] = {**_THIN_GRAPH, "min_evidence_when": "stochastic"}
 _VETO_GRAPH: dict[str, Any] = {**_NOISY_GRAPH, "policy_support": SUPPORT, "policy_support_when": "stochastic"}
+# Box actions only: K-bins of the actions' first 2 principal components, at their quantiles (as the state φ bins
+# its components), instead of K-bins of every action dimension (docs/method.md, "A φ for continuous actions").
+_CONTINUOUS_ACTIONS: dict[str, Any] = {
+    "action_phi": "pca",
+    "action_phi_components": 2,
+    "action_bins_strategy": "quantile",
+}
 
 
 def _ours(correction: SourceCorrection | None = None, **graph: Any) -> MethodSpec:
@@ -221,6 +229,10 @@ METHODS: dict[str, MethodSpec] = {
     "ours-filtered-defer-stochastic": _ours(Bounded(), **_NOISY_GRAPH),
     # ... and, there, also where the learned policy does not support the graph's action (GraphConfig.policy_support).
     "ours-filtered-supported": _ours(Bounded(), **_VETO_GRAPH),
+    # ... with the correction chosen each iteration from the classifiers' evidence: eq. 14 where q_SA's held-out
+    # accuracy shows the domains' (s, a) overlap, ours-filtered-supported's bounded correction where it does not.
+    # Its graph merges continuous actions by projection (no effect on discrete actions).
+    "ours-auto": _ours(ByEvidence(), **_VETO_GRAPH, **_CONTINUOUS_ACTIONS),
     # Eq. 14's Δr only where the target data hold (φ(s), a) (docs/method.md, "Δr only where the target identifies
     # it"); darc-supported-dr is the same change to the baseline, so that the two can be compared fairly.
     "ours-supported-dr": _ours(Eq14(support="target-pairs")),
@@ -254,6 +266,7 @@ _ABLATION = "The paper's ablations of ours"
 _SAFE = "ours with this project's safe-collection remedies undone"
 _BOUNDED = "This project's bounded uses of the classifiers"
 _DEFER = "ours-filtered whose graph leaves some choices to the learned policy"
+_EVIDENCE = "The correction chosen from the classifiers' evidence"
 _GATED = "This project's Δr only where the target data identify it"
 _PUBLISHED = "Published off-dynamics baselines added to the comparison"
 
@@ -299,6 +312,11 @@ METHOD_INFO: dict[str, MethodInfo] = {
     ),
     "ours-filtered-supported": MethodInfo(
         _DEFER, "ours-filtered; where p̂ is noisy the policy can veto the graph", _here("Leaving to the learned policy")
+    ),
+    "ours-auto": MethodInfo(
+        _EVIDENCE,
+        "ours-filtered-supported, but eq. 14 where q_SA's accuracy < 0.9; Box actions by PCA",
+        _here("Choosing the correction from the classifiers' evidence"),
     ),
     "ours-supported-dr": MethodInfo(_GATED, "ours adding Δr only where the target data hold (φ(s), a)", _WHERE),
     "darc-supported-dr": MethodInfo(_GATED, "darc adding Δr only where the target data hold (φ(s), a)", _WHERE),
@@ -403,6 +421,7 @@ def compose_training_data(
     target_ratio: float | None = None,
     correction: CorrectionConfig | None = None,
     graph: GraphConfig | None = None,
+    evidence: dict[str, float] | None = None,
 ) -> TransitionDataset:
     """The offline learner's data for a method: (corrected) source and/or target transitions.
 
@@ -410,12 +429,13 @@ def compose_training_data(
     of the result (``round(ratio / (1 − ratio) · n_source)`` rows, counting the source transitions the method
     keeps; never fewer than the target data itself). ``correction`` is the run's :class:`CorrectionConfig` that a
     :class:`shiftrl.correction.Bounded` method reads (default ``CorrectionConfig()``). ``graph`` names φ for a
-    support-gated method (default ``GraphConfig()``).
+    support-gated method (default ``GraphConfig()``). ``evidence`` is the classifiers' held-out diagnostics, which
+    a :class:`shiftrl.correction.ByEvidence` method reads.
     """
     corrector = SourceCorrector(
         spec.correction, correction or CorrectionConfig(), source, target, graph or GraphConfig()
     )
-    return _training_data(spec, corrector(classifier), target, target_ratio)[0]
+    return _training_data(spec, corrector(classifier, evidence), target, target_ratio)[0]
 
 
 def _training_data(
@@ -512,7 +532,7 @@ def run_transfer(
 
     with clock("classifiers"):  # Algorithm 2 line 4, on the initial data
         log.classifier = classifier.fit(source, target, rng) if classifier is not None else {}
-        corrected = correct(classifier)
+        corrected = correct(classifier, log.classifier)
     with clock("learner"):  # every method collects with a policy trained on what it has
         train(corrected, config.initial_learner_steps)
     log.evaluation(0, learner, eval_env_, rng, clock, on_iteration)
@@ -521,7 +541,7 @@ def run_transfer(
             if classifier is not None and k > 1:  # line 4: continue training on the grown target data
                 log.classifier = classifier.update(source, target, rng)
             # The iteration's one use of the classifiers: Δr (and q_SAS) on the source, for lines 5 and 6.
-            corrected = correct(classifier)
+            corrected = correct(classifier, log.classifier)
         with clock("collect"):  # line 5: Algorithm 1 (graph) or the current learned policy
             policy: Policy | None = None
             if isinstance(spec.collector, GraphCollector):  # Algorithm 1: filtered source + all target data

@@ -159,6 +159,18 @@ class GraphConfig:
     action_bins_strategy: BinsStrategy = "uniform"
     """KBinsDiscretizer strategy of the continuous-action embedding."""
 
+    action_phi: Literal["kbins", "pca"] = "kbins"
+    """How the continuous-action embedding merges similar actions (Box action spaces only). ``"kbins"`` (the
+    default): ``action_n_bins`` bins per action dimension, the paper's K-bins. ``"pca"``: ``action_n_bins`` bins
+    on each of the first ``action_phi_components`` principal components of the standardised actions
+    (:class:`~shiftrl.graph.ProjectionEmbedding`). Why: K-bins on every dimension has K^act_dim cells (729 for
+    HalfCheetah's 6 at K = 3), so at a vertex most recorded actions rest on one or two transitions; eq. 8's max
+    then picks a thin pair and ``min_evidence`` defers nearly every step to the learned policy (MuJoCo quick
+    preset: graph hit rate 0.017; docs/method.md, "A φ for continuous actions")."""
+
+    action_phi_components: int = 2
+    """Principal components of the actions binned by ``action_phi = "pca"``."""
+
     random_state: int = 0
     """Seed of the K-bins fits (quantile subsampling, k-means initialisation)."""
 
@@ -196,6 +208,14 @@ class GraphConfig:
                 "a finite value >= 0",
             ),
             ("policy_support_when", self.policy_support_when in ("always", "stochastic"), "'always' or 'stochastic'"),
+            ("action_phi", self.action_phi in ("kbins", "pca"), "'kbins' or 'pca'"),
+            (
+                "action_phi_components",
+                isinstance(self.action_phi_components, int)
+                and not isinstance(self.action_phi_components, bool)
+                and self.action_phi_components >= 1,
+                "an integer >= 1",
+            ),
             ("sampled_batch_size", self.sampled_batch_size >= 1, "an integer >= 1"),
             ("solve_tol", math.isfinite(self.solve_tol) and self.solve_tol >= 0.0, "a finite value >= 0"),
             ("solve_max_sweeps", self.solve_max_sweeps >= 1, "an integer >= 1"),

@@ -419,21 +419,38 @@ class ActionEmbedding:
     taken, averaged over its bin; a key never recorded decodes to its bin centres.
     """
 
-    def __init__(self, n_bins: int = 5, strategy: BinsStrategy = "uniform", random_state: int = 0) -> None:
-        self.bins = KBinsEmbedding(n_bins=n_bins, strategy=strategy, random_state=random_state)
+    def __init__(
+        self,
+        n_bins: int = 5,
+        strategy: BinsStrategy = "uniform",
+        random_state: int = 0,
+        n_components: int | None = None,
+    ) -> None:
+        # n_components: K-bins of that many principal components of the actions (ProjectionEmbedding) instead of
+        # K-bins of every action dimension. Why: K^act_dim cells (729 for 6 dimensions at K = 3) leave most
+        # (φ(s), a) pairs with one or two samples, and eq. 8's max then picks the thin pairs (GraphConfig.action_phi).
+        self.n_components = n_components
+        self.bins: KBinsEmbedding | ProjectionEmbedding = (
+            KBinsEmbedding(n_bins=n_bins, strategy=strategy, random_state=random_state)
+            if n_components is None
+            else ProjectionEmbedding(n_components, n_bins, strategy, random_state)
+        )
+        self._act_dim: int | None = None
         self._index = _KeyIndex()
         self._sums = np.zeros((0, 0))  # (n_keys, act_dim) float64
         self._counts = np.zeros(0, dtype=np.int64)
 
     @property
     def act_dim(self) -> int | None:
-        return self.bins.n_features_in
+        return self._act_dim
 
     def fit(self, actions: np.ndarray) -> ActionEmbedding:
         """Fit the bins on ``(N, act_dim)`` actions and forget every recorded representative."""
-        self.bins.fit(actions)
+        x = _flat_features("actions", actions)
+        self.bins.fit(x)
+        self._act_dim = x.shape[1]
         self._index = _KeyIndex()
-        self._sums = np.zeros((0, self.bins.n_features_in or 0))
+        self._sums = np.zeros((0, self._act_dim))
         self._counts = np.zeros(0, dtype=np.int64)
         return self
 
@@ -458,7 +475,7 @@ class ActionEmbedding:
         """Keys ``(B,)`` → float32 actions ``(B, act_dim)``: mean recorded action per key, else bin centres."""
         k = _as_int64("action keys", keys)
         rows = self._index.lookup(k)
-        out = np.empty((len(k), self.bins.n_features_in or 0), dtype=np.float64)
+        out = np.empty((len(k), self._act_dim or 0), dtype=np.float64)
         hit = rows >= 0
         out[hit] = self._sums[rows[hit]] / self._counts[rows[hit], None]
         if not hit.all():
@@ -466,6 +483,11 @@ class ActionEmbedding:
         return out.astype(np.float32)
 
     def _centres(self, keys: np.ndarray) -> np.ndarray:
+        if not isinstance(self.bins, KBinsEmbedding):
+            raise ValueError(
+                f"ActionEmbedding.decode: key {int(keys[0])} was never recorded, and a projection's bins do not "
+                "invert to an action"
+            )
         dims = tuple(int(n) for n in self.bins.n_bins_)
         if math.prod(dims) >= 2**62:
             raise ValueError(f"ActionEmbedding.decode: key {int(keys[0])} was never recorded and is not invertible")
@@ -478,7 +500,8 @@ class ActionEmbedding:
     def state_dict(self) -> dict[str, np.ndarray]:
         state = {f"bins.{k}": v for k, v in self.bins.state_dict().items()}
         state.update(
-            type=np.array("action_kbins"),
+            type=np.array("action_kbins" if self.n_components is None else "action_pca"),
+            act_dim=np.array(-1 if self._act_dim is None else self._act_dim),
             rep_keys=self._index.keys.copy(),
             rep_sums=self._sums.copy(),
             rep_counts=self._counts.copy(),
@@ -486,8 +509,22 @@ class ActionEmbedding:
         return state
 
     def load_state_dict(self, state: Mapping[str, np.ndarray]) -> None:
-        _expect_type(state, "action_kbins")
-        self.bins.load_state_dict({k[5:]: v for k, v in state.items() if k.startswith("bins.")})
+        kind = _scalar(state, "type")
+        if kind not in ("action_kbins", "action_pca"):
+            raise ValueError(f"state dict: expected an 'action_kbins' or 'action_pca' state, got {kind!r}")
+        bins_state = {k[5:]: v for k, v in state.items() if k.startswith("bins.")}
+        if kind == "action_pca":
+            self.bins = ProjectionEmbedding()
+            self.n_components = int(_scalar(bins_state, "n_components"))
+        else:
+            self.bins = KBinsEmbedding()
+            self.n_components = None
+        self.bins.load_state_dict(bins_state)
+        act_dim = int(_scalar(state, "act_dim")) if "act_dim" in state else -1
+        # States saved before act_dim was stored: the K-bins know their input width.
+        if act_dim < 0 and isinstance(self.bins, KBinsEmbedding):
+            act_dim = -1 if self.bins.n_features_in is None else int(self.bins.n_features_in)
+        self._act_dim = None if act_dim < 0 else act_dim
         self._index = _KeyIndex()
         self._index.add(np.asarray(state["rep_keys"], dtype=np.int64))
         self._sums = np.asarray(state["rep_sums"], dtype=np.float64).reshape(self._index.n, -1).copy()
@@ -503,4 +540,8 @@ def make_embedding(config: GraphConfig) -> Embedding:
 
 def make_action_embedding(config: GraphConfig) -> ActionEmbedding:
     """The continuous-action embedding that ``config`` names (unfitted)."""
+    if config.action_phi == "pca":
+        return ActionEmbedding(
+            config.action_n_bins, config.action_bins_strategy, config.random_state, config.action_phi_components
+        )
     return ActionEmbedding(config.action_n_bins, config.action_bins_strategy, config.random_state)
