@@ -678,7 +678,7 @@ def methods_cmd(
 
 @app.command("config")
 def show_config(
-    experiment: Annotated[str, typer.Argument(help="gridworld, highway or transfer.")] = "gridworld",
+    experiment: Annotated[str, typer.Argument(help="gridworld, highway, mujoco or transfer.")] = "gridworld",
     preset: Annotated[
         str | None, typer.Option(help="Preset to show (default: paper, or the first one the experiment has).")
     ] = None,

@@ -15,7 +15,7 @@ same for every method of a seed:
 Metrics as Figure 4: per iteration the evaluation return of the deterministic policy in the city way
 (``eval_return``, with ``eval_crash_rate``) and the collisions during the extra target interactions
 (``collisions``, ``collisions_cumulative``); for ours also the graph hit rate (the fraction of collection steps
-whose φ(s) the graph knew).
+on which the graph, not the learned policy, chose the action).
 
 Parallelism: the runner executes one run per core; inside a run the target environment is one in-process copy
 (``n_envs = 1``, the default, so a sweep never oversubscribes the cores) or an :class:`~shiftrl.envs.pool.EnvPool`

@@ -700,7 +700,7 @@ def _method_section(records: list[dict[str, Any]], out: Path) -> dict[str, Path]
     text = table.read_text(encoding="utf-8")
     text += (
         "\n## Source correction and transition graph\n\nPer run: eq. 14's Δr over the source data with the final "
-        "classifiers; the graph's hit rate (share of collection steps whose φ(s) the graph knew), its vertices "
+        "classifiers; the graph's hit rate (share of collection steps on which the graph chose the action), its vertices "
         "(states φ(s)) and the source share kept by η, means over iterations. Then mean [95% CI] over seeds.\n\n"
         "| method | n | Δr mean | Δr std | graph hit rate | graph vertices | source kept |\n"
         "|---|---:|---:|---:|---:|---:|---:|\n" + "\n".join(rows) + "\n"
