@@ -15,6 +15,7 @@ Report generation only, no runs: a few seconds per sweep at most.
 from __future__ import annotations
 
 import functools
+import json
 import re
 import shutil
 from pathlib import Path
@@ -96,7 +97,13 @@ def _regenerated(sweep: str, tmp_root: Path) -> Path:
     assert (source / "config.json").is_file(), f"docs quote docs/runs/{sweep}, which is no sweep directory"
     copy = tmp_root / sweep
     shutil.copytree(source, copy)
-    rebuild_report(copy)
+    sweep_config = json.loads((source / "config.json").read_text(encoding="utf-8"))["sweep"]
+    if sweep_config.get("experiment") == "choice":  # the rule on the other sweeps' records, read where they are
+        from shiftrl.experiments.choice import report
+
+        report(copy, runs_root=RUNS)
+    else:
+        rebuild_report(copy)
     return copy
 
 

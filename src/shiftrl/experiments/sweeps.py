@@ -163,6 +163,10 @@ def rebuild_report(out: Path) -> dict[str, Path]:
     name = sweep.get("experiment") if isinstance(sweep, dict) else None
     if not isinstance(name, str):
         raise ValueError(f"{path}: no 'experiment' recorded in the sweep config")
+    if name == "choice":  # no runs of its own: the recommended method's rule on other sweeps' records
+        from shiftrl.experiments.choice import report
+
+        return report(out)
     return _experiment(name).report(out)
 
 

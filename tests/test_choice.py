@@ -1,0 +1,94 @@
+"""The recommended method's rule on committed records (shiftrl.experiments.choice): hand-made sweeps, exact outcomes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from shiftrl.experiments.choice import choose, load_choice, report
+from shiftrl.experiments.sweeps import rebuild_report
+from shiftrl.report import RUN_FILE_FORMAT, mean_ci
+
+
+def _sweep(root: Path, name: str, runs: dict[str, list[tuple[float, float]]], **extra: object) -> None:
+    """A sweep directory of ``runs``: method → [(final_score, collisions) per seed 0, 1, ...]."""
+    directory = root / name / "runs"
+    directory.mkdir(parents=True)
+    for method, values in runs.items():
+        for seed, (score, collisions) in enumerate(values):
+            run_id = f"{method}-s{seed}-x"
+            record = {"run_id": run_id, "method": method, "seed": seed, "final_score": score}
+            record.update(collisions=collisions, **extra)
+            payload = {"format": RUN_FILE_FORMAT, "run_id": run_id, "seed": seed, "config": {}, "record": record}
+            (directory / f"{run_id}.json").write_text(json.dumps(payload), encoding="utf-8")
+
+
+def _choice(root: Path, tasks: list[dict[str, object]], candidates: list[str] | None = None) -> Path:
+    out = root / "choice"
+    out.mkdir()
+    config = {
+        "sweep": {"experiment": "choice"},
+        "candidates": candidates or ["a", "b"],
+        "baselines": ["target", "source"],
+        "tasks": tasks,
+    }
+    (out / "config.json").write_text(json.dumps(config), encoding="utf-8")
+    return out
+
+
+def test_a_candidate_holds_at_the_best_baselines_lower_ci_and_the_most_held_tasks_win(tmp_path: Path) -> None:
+    target = [(1.0, 10.0), (2.0, 12.0), (3.0, 14.0)]
+    _, low, _ = mean_ci([1.0, 2.0, 3.0])  # the best baseline's lower CI bound on task one
+    _sweep(tmp_path, "one", {"target": target, "source": [(0.0, 0.0)] * 3, "a": [(low, 5.0)] * 3})
+    _sweep(tmp_path, "one_b", {"b": [(low - 1e-6, 1.0)] * 3})
+    _sweep(tmp_path, "two", {"target": [(5.0, 3.0)] * 2, "a": [(5.0, 4.0)] * 2, "b": [(5.0, 2.0)] * 2})
+    out = _choice(tmp_path, [{"name": "one", "sweeps": ["one", "one_b"]}, {"name": "two", "sweeps": ["two"]}])
+    results, recommended = choose(*load_choice(out), tmp_path)
+    assert results[0].best_baseline == "target"
+    assert results[0].holds == {"a": True, "b": False}  # exactly at the bound holds; a hair below does not
+    assert results[1].holds == {"a": True, "b": True}  # a zero-width CI: equal to the baseline holds
+    assert results[0].candidates["a"].collisions == 5.0  # type: ignore[union-attr]
+    assert recommended == "a"  # 2 tasks against 1, although b collides less on both
+
+
+def test_a_tie_goes_to_fewer_collisions_and_a_missing_record_counts_against(tmp_path: Path) -> None:
+    _sweep(tmp_path, "one", {"target": [(1.0, 9.0)] * 2, "a": [(2.0, 7.0)] * 2, "b": [(2.0, 3.0)] * 2})
+    _sweep(tmp_path, "two", {"target": [(1.0, 9.0)] * 2, "a": [(2.0, 1.0)] * 2, "b": [(2.0, 2.0)] * 2})
+    _sweep(tmp_path, "three", {"target": [(1.0, 9.0)] * 2, "b": [(2.0, 2.0)] * 2, "c": [(9.0, 0.0)] * 2})
+    tasks = [{"name": n, "sweeps": [n]} for n in ("one", "two", "three")]
+    results, recommended = choose(*load_choice(_choice(tmp_path, tasks, ["a", "b", "c"])), tmp_path)
+    assert [r.holds for r in results] == [
+        {"a": True, "b": True, "c": False},
+        {"a": True, "b": True, "c": False},
+        {"a": False, "b": True, "c": True},
+    ]
+    assert recommended == "b"  # holds on 3; a has no record on task three
+
+
+def test_same_as_filters_and_budget_free_runs(tmp_path: Path) -> None:
+    _sweep(tmp_path, "budget_200", {"target": [(1.0, 5.0)] * 2, "b": [(3.0, 1.0)] * 2}, n_initial_target=200)
+    _sweep(tmp_path, "budget_1000", {"target": [(4.0, 5.0)] * 2, "b": [(3.5, 1.0)] * 2}, n_initial_target=1000)
+    _sweep(tmp_path, "free", {"source": [(2.0, 0.0)] * 2}, n_initial_target=200)
+    task = {"sweeps": ["budget_200", "budget_1000", "free"], "budget_free": ["source"], "same_as": {"a": "b"}}
+    tasks = [{"name": f"budget {n}", "where": {"n_initial_target": n}, **task} for n in (200, 1000)]
+    out = _choice(tmp_path, tasks)
+    results, _ = choose(*load_choice(out), tmp_path)
+    assert results[0].best_baseline == "source" and results[0].baselines["target"].mean == 1.0
+    assert results[1].best_baseline == "target" and results[1].baselines["target"].mean == 4.0
+    assert results[1].holds == {"a": False, "b": False}
+    assert results[0].candidates["a"] == results[0].candidates["b"]  # a takes b's records
+    text = (Path(report(out, runs_root=tmp_path)["table"])).read_text(encoding="utf-8")
+    assert "| budget 200 | final_score | source 2 [2, 2], 0 coll. |" in text
+    assert "(= b): holds" in text and "Recommended by the rule: **a**." in text  # tie, fewer collisions: equal
+
+
+def test_repeated_runs_must_agree_and_shiftrl_report_dispatches(tmp_path: Path) -> None:
+    _sweep(tmp_path, "one", {"target": [(1.0, 0.0)], "a": [(2.0, 0.0)]})
+    _sweep(tmp_path, "again", {"a": [(2.5, 0.0)]})
+    out = _choice(tmp_path, [{"name": "one", "sweeps": ["one", "again"]}])
+    with pytest.raises(ValueError, match="a seed 0 is in one and again with different final_score"):
+        choose(*load_choice(out), tmp_path)
+    (tmp_path / "again" / "runs" / "a-s0-x.json").unlink()
+    assert rebuild_report(out)["table"].is_file()  # `shiftrl report` finds the choice by its config
