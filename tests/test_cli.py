@@ -88,7 +88,7 @@ def test_methods_lists_the_main_ones_with_the_recommended_marked() -> None:
     }
     assert len(starts) == 1
     assert out.endswith(
-        "\n\n* recommended: this project's current best candidate (shiftrl.transfer.RECOMMENDED).\n"
+        "\n\n* recommended: chosen by the rule of docs/method.md (shiftrl.transfer.RECOMMENDED).\n"
         "`shiftrl methods --all` lists every registered method, the ablations too.\n"
     )
 

@@ -157,6 +157,24 @@ def test_cli_smoke_run_writes_records_table_and_figures(cache: Path) -> None:
     env.close()
 
 
+def test_cli_smoke_run_of_ours_auto_records_its_choice_and_bins_actions_by_pca(cache: Path) -> None:
+    from shiftrl.graph import GraphConfig
+    from shiftrl.transfer import METHODS
+
+    graph = METHODS["ours-auto"].graph_config(GraphConfig())
+    assert (graph.action_phi, graph.action_phi_components, graph.action_bins_strategy) == ("pca", 2, "quantile")
+    out = cache / "out"
+    args = ["mujoco", "--env", "Hopper-v5", "--shift", "gravity=0.5", "--preset", "smoke", "--seeds", "0"]
+    args += ["--methods", "ours-auto", "--out", str(out), "--backend", "inline", "--quiet"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    (record,) = json.loads((out / "results.json").read_text())
+    assert 0.0 <= record["graph_hit_rate"] <= 1.0 and record["graph_vertices"] > 0
+    rows = [r for r in record["iterations"] if "relabel_eq14" in r]
+    assert len(rows) == len(record["iterations"])
+    assert all(r["relabel_eq14"] == float(r["classifier_acc_sa"] < 0.9) for r in rows)
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [

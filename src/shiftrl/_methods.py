@@ -10,10 +10,10 @@ from __future__ import annotations
 
 __all__ = ["MAIN_METHODS", "RECOMMENDED"]
 
-RECOMMENDED = "ours-filtered-supported"
-"""The method this project currently recommends: its best candidate so far (highway paper preset: 99.7 with 15.6
-collisions, docs/results.md; on the gridworld it is ``ours-filtered``, record for record). To be chosen
-again; changing it is this one line."""
+RECOMMENDED = "ours-auto"
+"""The method this project recommends, chosen by the rule of docs/method.md ("The recommended method: the rule that
+chooses it") on every benchmark's development tasks: ``shiftrl report docs/runs/recommended`` applies the rule to
+the committed records (docs/results.md, "The recommended method"). Changing it is this one line."""
 
 MAIN_METHODS: tuple[str, ...] = tuple(dict.fromkeys(("source", "target", "darc", "ours", "h2o", RECOMMENDED)))
 """The methods ``shiftrl methods`` and every run verb's ``--methods`` help name (at most 6): the paper's

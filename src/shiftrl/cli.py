@@ -671,7 +671,7 @@ def methods_cmd(
         mark = "*" if name == RECOMMENDED else " "
         padding = " " * (about - shown(info.about))
         typer.echo(f"{mark} {name:<{width}}  {info.about}{padding}  {info.origin}")
-    typer.echo("\n* recommended: this project's current best candidate (shiftrl.transfer.RECOMMENDED).")
+    typer.echo("\n* recommended: chosen by the rule of docs/method.md (shiftrl.transfer.RECOMMENDED).")
     if not all_:
         typer.echo("`shiftrl methods --all` lists every registered method, the ablations too.")
 

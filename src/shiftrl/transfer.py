@@ -315,7 +315,7 @@ METHOD_INFO: dict[str, MethodInfo] = {
     ),
     "ours-auto": MethodInfo(
         _EVIDENCE,
-        "ours-filtered-supported, but eq. 14 where q_SA's accuracy < 0.9; Box actions by PCA",
+        "ours: eq. 14 if q_SA's held-out accuracy < 0.9, else the top-50% filter",
         _here("Choosing the correction from the classifiers' evidence"),
     ),
     "ours-supported-dr": MethodInfo(_GATED, "ours adding Δr only where the target data hold (φ(s), a)", _WHERE),
