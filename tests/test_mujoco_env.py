@@ -181,3 +181,26 @@ def test_parse_shifts() -> None:
     ]:
         with pytest.raises(ValueError, match="^" + message.replace("(", r"\(")):
             parse_shifts(items)
+
+
+def test_gymnasiums_settotalmass_warning_is_not_printed(capfd: pytest.CaptureFixture[str]) -> None:
+    """HalfCheetah's XML makes mujoco print a deprecation warning from C at every compile; shiftrl drops that one
+    message (plain and resized models alike) and restores whatever warning handler was set before."""
+    import mujoco
+
+    mine: list[str] = []
+
+    def handler(message: str) -> None:
+        mine.append(message)
+
+    mujoco.set_mju_user_warning(handler)
+    try:
+        with contextlib.closing(make_shifted("HalfCheetah-v5", gravity=0.5)):
+            pass
+        with contextlib.closing(make_shifted("HalfCheetah-v5", geom_size={"bthigh": 1.2})):
+            pass
+        assert mujoco.get_mju_user_warning() is handler
+    finally:
+        mujoco.set_mju_user_warning(None)
+    assert mine == []
+    assert "settotalmass" not in capfd.readouterr().err

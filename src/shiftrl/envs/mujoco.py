@@ -212,22 +212,53 @@ def _index(model: Any, kind: str, name: str, env_id: str) -> int:
     return i
 
 
+_SETTOTALMASS = "compiler attribute 'settotalmass' is deprecated"
+
+
+@contextlib.contextmanager
+def _quiet_settotalmass() -> Iterator[None]:
+    """MuJoCo's compiler without its warning about ``settotalmass``, every other warning passed on.
+
+    Gymnasium's HalfCheetah and Ant model files use that deprecated attribute; mujoco prints the warning from C,
+    once per compiled model, so a sweep's log repeats it for every env and every worker. It is about Gymnasium's
+    XML, not about the shift or the user's input. Other warnings go to the previous handler, or to Python's
+    ``warnings`` when mujoco had none (the default handler prints them).
+    """
+    import mujoco
+
+    previous = mujoco.get_mju_user_warning()
+
+    def handler(message: str) -> None:
+        if message.startswith(_SETTOTALMASS):
+            return
+        if previous is not None:
+            previous(message)
+        else:
+            warnings.warn(f"MuJoCo: {message}", RuntimeWarning, stacklevel=2)
+
+    mujoco.set_mju_user_warning(handler)
+    try:
+        with warnings.catch_warnings():
+            # MjSpec's compile and to_xml raise the same message as a Python warning instead.
+            warnings.filterwarnings("ignore", message=_SETTOTALMASS)
+            yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
 @contextlib.contextmanager
 def _resized_xml(xml_path: str, geom_size: tuple[tuple[str, float], ...], env_id: str) -> Iterator[str]:
     """A temporary copy of the model file with the named geoms' sizes scaled (removed after use)."""
     import mujoco
 
     spec = mujoco.MjSpec.from_file(xml_path)
-    with warnings.catch_warnings():
-        # Gymnasium's own model files use a compiler attribute mujoco deprecates; the warning is about their XML,
-        # not about the shift, and would precede every message (and the one-line errors) of the command line.
-        warnings.filterwarnings("ignore", message="compiler attribute 'settotalmass' is deprecated")
+    with _quiet_settotalmass():
         model = spec.compile()
-    for name, k in geom_size:
-        _index(model, "geom", name, env_id)  # the precise error for an unknown name
-        geom = spec.geom(name)
-        geom.size = np.asarray(geom.size, dtype=np.float64) * k
-    text = spec.to_xml()
+        for name, k in geom_size:
+            _index(model, "geom", name, env_id)  # the precise error for an unknown name
+            geom = spec.geom(name)
+            geom.size = np.asarray(geom.size, dtype=np.float64) * k
+        text = spec.to_xml()
     # Beside the original, so that relative asset paths (meshes of other models) still resolve.
     fd, path = tempfile.mkstemp(suffix=".xml", prefix=".shiftrl-", dir=os.path.dirname(xml_path) or None)
     try:
@@ -282,14 +313,15 @@ def make_shifted(
     shift = MuJoCoShift.from_kwargs(
         {"gravity": gravity, "friction": friction, "joint_range": joint_range, "geom_size": geom_size}
     )
-    if shift.geom_size:
-        with contextlib.closing(gym.make(env_id, **env_kwargs)) as probe:
-            unwrapped: Any = probe.unwrapped  # a MujocoEnv: its model file
-            xml_path = str(unwrapped.fullpath)
-        with _resized_xml(xml_path, shift.geom_size, env_id) as path:
-            env = gym.make(env_id, **{**env_kwargs, "xml_file": path})
-    else:
-        env = gym.make(env_id, **env_kwargs)
+    with _quiet_settotalmass():
+        if shift.geom_size:
+            with contextlib.closing(gym.make(env_id, **env_kwargs)) as probe:
+                unwrapped: Any = probe.unwrapped  # a MujocoEnv: its model file
+                xml_path = str(unwrapped.fullpath)
+            with _resized_xml(xml_path, shift.geom_size, env_id) as path:
+                env = gym.make(env_id, **{**env_kwargs, "xml_file": path})
+        else:
+            env = gym.make(env_id, **env_kwargs)
     try:
         base: Any = env.unwrapped  # a MujocoEnv
         _apply_compiled(base.model, shift, env_id)
