@@ -34,6 +34,7 @@ __all__ = [
     "CurveFigure",
     "build_report",
     "curve_points",
+    "format_ci",
     "format_numbers",
     "load_records",
     "mean_ci",
@@ -256,11 +257,17 @@ def format_numbers(*xs: float | None) -> list[str]:
     return [f"{x:.{decimals}f}" if x is not None and math.isfinite(x) else "—" for x in xs]
 
 
+def format_ci(mean: float, low: float | None, high: float | None) -> str:
+    """A table cell ``mean [low, high]``, the three at one precision (:func:`format_numbers`); the mean alone
+    when there is no interval (a single seed)."""
+    if low is None or high is None:
+        return format_numbers(mean)[0]
+    m, lo, hi = format_numbers(mean, low, high)
+    return f"{m} [{lo}, {hi}]"
+
+
 def _cell(row: Mapping[str, Any]) -> str:
-    if row["ci_low"] is None:
-        return format_numbers(row["mean"])[0]
-    mean, low, high = format_numbers(row["mean"], row["ci_low"], row["ci_high"])
-    return f"{mean} [{low}, {high}]"
+    return format_ci(row["mean"], row["ci_low"], row["ci_high"])
 
 
 def table_markdown(

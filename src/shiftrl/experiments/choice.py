@@ -178,13 +178,15 @@ def choose(
     top = max(held.values())
     tied = [m for m in candidates if held[m] == top]
 
-    def fewer(m: str) -> int:  # tasks where m collides least among the tied candidates (all measured there)
-        count = 0
-        for r in results:
-            coll = {c: r.candidates[c].collisions if r.candidates[c] is not None else None for c in tied}  # type: ignore[union-attr]
-            if all(v is not None for v in coll.values()) and coll[m] == min(coll.values()):  # type: ignore[type-var]
-                count += 1
-        return count
+    # Per task, the tied candidates' mean collisions, where every one of them has a record that counts them.
+    measured: list[dict[str, float]] = []
+    for r in results:
+        coll = {c: s.collisions for c in tied if (s := r.candidates[c]) is not None and s.collisions is not None}
+        if len(coll) == len(tied):
+            measured.append(coll)
+
+    def fewer(m: str) -> int:  # tasks where m collides least among the tied candidates
+        return sum(coll[m] == min(coll.values()) for coll in measured)
 
     return results, max(tied, key=fewer)
 
@@ -196,12 +198,9 @@ def _num(x: float | None) -> str:
 
 
 def _ci(s: Summary) -> str:
-    from shiftrl.report import format_numbers
+    from shiftrl.report import format_ci
 
-    if s.low is None:
-        return format_numbers(s.mean)[0]
-    mean, low, high = format_numbers(s.mean, s.low, s.high)
-    return f"{mean} [{low}, {high}]"
+    return format_ci(s.mean, s.low, s.high)
 
 
 def table(results: Sequence[TaskResult], candidates: Sequence[str], recommended: str | None) -> str:
