@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -9,8 +10,17 @@ import gymnasium as gym
 import numpy as np
 
 from shiftrl.data.collect import Policy
+from shiftrl.data.dataset import TransitionDataset
 
-__all__ = ["EvalResult", "ParallelEvaluator", "evaluate", "longest_run", "per_thousand"]
+__all__ = [
+    "EvalResult",
+    "ParallelEvaluator",
+    "evaluate",
+    "longest_run",
+    "per_thousand",
+    "summarise_episodes",
+    "summarise_evaluation",
+]
 
 
 @dataclass(frozen=True)
@@ -149,3 +159,54 @@ def evaluate(
     flat = [row for per_env in results for row in per_env]
     arr = np.array(flat, dtype=np.float64).reshape(-1, 3)
     return EvalResult(returns=arr[:, 0], lengths=arr[:, 1].astype(np.int64), collisions=arr[:, 2].astype(np.int64))
+
+
+def _stored(x: float) -> float:
+    """``x`` at 10 significant digits, as records and caches store it: short in JSON, and a rerun that computes
+    the same float writes the same text."""
+    return float(f"{x:.10g}")
+
+
+def summarise_evaluation(
+    result: EvalResult, rate_key: str = "crash_rate", normalise: Callable[[float], float] | None = None
+) -> dict[str, float]:
+    """A reference line's numbers: episodes, mean return and its standard deviation, mean length, and under
+    ``rate_key`` the share of episodes with a collision (highway's crashes, MuJoCo's falls). ``normalise`` adds
+    ``normalised``, the mean return on a benchmark's scale (D4RL's), computed from the unrounded mean."""
+    out = {
+        "episodes": len(result.returns),
+        "mean_return": _stored(result.mean_return),
+        "return_std": _stored(float(result.returns.std())),
+    }
+    if normalise is not None:
+        out["normalised"] = _stored(normalise(result.mean_return))
+    return {**out, "mean_length": _stored(float(result.lengths.mean())), rate_key: _stored(result.crash_rate)}
+
+
+def summarise_episodes(
+    data: TransitionDataset,
+    flags: np.ndarray,
+    rate_key: str = "crash_rate",
+    normalise: Callable[[float], float] | None = None,
+) -> dict[str, float]:
+    """A dataset's episodes: their number, mean return, mean length and under ``rate_key`` the share of episodes
+    with a flagged step (``flags``: one bool per transition), over complete episodes only: a trailing episode cut
+    by the dataset's end has no return yet. All zeros when no episode is complete. ``normalise`` as
+    :func:`summarise_evaluation`'s."""
+    bounds = data.episode_boundaries()
+    ends = bounds[1:] - 1
+    complete = data.terminations[ends] | data.truncations[ends]
+    extra = ["normalised"] if normalise is not None else []
+    if not complete.any():
+        return dict.fromkeys(["episodes", "mean_return", *extra, "mean_length", rate_key], 0.0) | {"episodes": 0}
+    returns = np.add.reduceat(data.rewards.astype(np.float64), bounds[:-1])[complete]
+    flagged = np.add.reduceat(np.asarray(flags, dtype=np.int64), bounds[:-1])[complete] > 0
+    mean = float(returns.mean())
+    out: dict[str, float] = {"episodes": int(complete.sum()), "mean_return": _stored(mean)}
+    if normalise is not None:
+        out["normalised"] = _stored(normalise(mean))
+    return {
+        **out,
+        "mean_length": _stored(float(np.diff(bounds)[complete].mean())),
+        rate_key: _stored(float(flagged.mean())),
+    }

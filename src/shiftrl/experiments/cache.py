@@ -20,7 +20,7 @@ from shiftrl._io import atomic_write_text
 from shiftrl.config import config_id, to_dict
 from shiftrl.data import TransitionDataset
 
-__all__ = ["CACHE_ENV", "cache_root", "cached_dataset", "cached_meta", "file_lock"]
+__all__ = ["CACHE_ENV", "cache_root", "cached_dataset", "cached_meta", "file_lock", "one_torch_thread"]
 
 CACHE_ENV = "SHIFTRL_CACHE"
 """Environment variable naming the cache root (default ``~/.cache/shiftrl``)."""
@@ -30,6 +30,23 @@ def cache_root() -> Path:
     """``$SHIFTRL_CACHE`` (default ``~/.cache/shiftrl``); each experiment caches in a folder of its own below it."""
     root = os.environ.get(CACHE_ENV) or str(Path.home() / ".cache" / "shiftrl")
     return Path(root).expanduser()
+
+
+@contextlib.contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Torch on one thread inside, the caller's thread count restored after.
+
+    For builders of cached data: the thread count changes float reduction order, and a cache entry must be the
+    same whether a sweep worker (one thread) or a script on an idle machine builds it.
+    """
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 @contextlib.contextmanager

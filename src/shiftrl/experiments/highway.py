@@ -41,8 +41,8 @@ from shiftrl.data import RandomPolicy, TransitionDataset, collect
 from shiftrl.envs.highway import kinematics_features
 from shiftrl.envs.pool import EnvPool
 from shiftrl.envs.vector import make_vector_env
-from shiftrl.evaluation import evaluate
-from shiftrl.experiments.cache import CACHE_ENV, cache_root, cached_dataset, cached_meta
+from shiftrl.evaluation import evaluate, summarise_episodes, summarise_evaluation
+from shiftrl.experiments.cache import CACHE_ENV, cache_root, cached_dataset, cached_meta, one_torch_thread
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.graph import BinsStrategy, GraphConfig, KBinsEmbedding
@@ -228,16 +228,9 @@ def _reference(
 ) -> dict[str, float]:
     env = gym.make(env_id, config=cfg.domains.env_config(domain))
     try:
-        res = evaluate(env, policy, cfg.reference_episodes, rng, "crashed")
+        return summarise_evaluation(evaluate(env, policy, cfg.reference_episodes, rng, "crashed"))
     finally:
         env.close()
-    return {
-        "episodes": len(res.returns),
-        "mean_return": float(f"{res.mean_return:.10g}"),
-        "return_std": float(f"{res.returns.std():.10g}"),
-        "mean_length": float(f"{res.lengths.mean():.10g}"),
-        "crash_rate": float(f"{res.crash_rate:.10g}"),
-    }
 
 
 def build_source_data(cfg: SourceDataConfig) -> tuple[TransitionDataset, dict[str, dict[str, float]]]:
@@ -247,13 +240,7 @@ def build_source_data(cfg: SourceDataConfig) -> tuple[TransitionDataset, dict[st
     well SAC drives where it was trained), ``sac_cityway`` (the same policy in the target domain — what a policy
     that ignores the shift gets) and ``random_cityway`` (a uniformly random policy in the target). No caching.
     """
-    import torch
-
-    threads = torch.get_num_threads()
-    # One thread, whoever calls: the thread count changes float reduction order, and the cached data must be the
-    # same whether a sweep worker (one thread) or a script on an idle machine builds it.
-    torch.set_num_threads(1)
-    try:
+    with one_torch_thread():
         with contextlib.closing(gym.make(SOURCE_ENV_ID, config=cfg.domains.env_config("expressway"))) as env:
             rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0x5AC]))
             sac, data = train_online(env, cfg.steps, rng, config=cfg.sac, seed=cfg.seed, progress=False)
@@ -265,8 +252,6 @@ def build_source_data(cfg: SourceDataConfig) -> tuple[TransitionDataset, dict[st
             "sac_cityway": _reference(TARGET_ENV_ID, cfg, "cityway", sac.as_policy(True, rngs[0]), rngs[2]),
             "random_cityway": _reference(TARGET_ENV_ID, cfg, "cityway", random_policy, rngs[4]),
         }
-    finally:
-        torch.set_num_threads(threads)
     return data, references
 
 
@@ -365,19 +350,7 @@ def make_target_data(
 
 def _episode_stats(data: TransitionDataset) -> dict[str, float]:
     """Mean return, length and crash share over the complete episodes of ``data``."""
-    bounds = data.episode_boundaries()
-    ends = bounds[1:] - 1
-    complete = data.terminations[ends] | data.truncations[ends]
-    returns = np.add.reduceat(data.rewards.astype(np.float64), bounds[:-1])[complete]
-    crashed = np.add.reduceat(data.infos["crashed"].astype(np.int64), bounds[:-1])[complete] > 0
-    if not complete.any():
-        return {"episodes": 0, "mean_return": 0.0, "mean_length": 0.0, "crash_rate": 0.0}
-    return {
-        "episodes": int(complete.sum()),
-        "mean_return": float(f"{returns.mean():.10g}"),
-        "mean_length": float(f"{np.diff(bounds)[complete].mean():.10g}"),
-        "crash_rate": float(f"{crashed.mean():.10g}"),
-    }
+    return summarise_episodes(data, data.infos["crashed"])
 
 
 def run_highway(

@@ -30,6 +30,7 @@ target (Hopper, Walker2d, Ant; HalfCheetah cannot fall), counted per record, per
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import logging
 from collections.abc import Mapping, Sequence
@@ -45,8 +46,8 @@ from shiftrl.classifiers import ClassifierConfig
 from shiftrl.config import config_id, to_dict
 from shiftrl.data import RandomPolicy, TransitionDataset, collect
 from shiftrl.envs.mujoco import FALL_KEY, MUJOCO_ENV_ID, MuJoCoShift, check_mujoco_id
-from shiftrl.evaluation import evaluate
-from shiftrl.experiments.cache import cache_root, cached_dataset, cached_meta, file_lock
+from shiftrl.evaluation import evaluate, summarise_episodes, summarise_evaluation
+from shiftrl.experiments.cache import cache_root, cached_dataset, cached_meta, file_lock, one_torch_thread
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.graph import GraphConfig, ProjectionEmbedding
@@ -270,14 +271,7 @@ def _reference(
     env: gym.Env[Any, Any], env_id: str, policy: Any, episodes: int, rng: np.random.Generator
 ) -> dict[str, float]:
     res = evaluate(env, policy, episodes, rng, FALL_KEY)
-    return {
-        "episodes": len(res.returns),
-        "mean_return": _round(res.mean_return),
-        "return_std": _round(float(res.returns.std())),
-        "normalised": _round(d4rl_normalised(env_id, res.mean_return)),
-        "mean_length": _round(float(res.lengths.mean())),
-        "fall_rate": _round(res.crash_rate),
-    }
+    return summarise_evaluation(res, "fall_rate", functools.partial(d4rl_normalised, env_id))
 
 
 def _sac_files(run: SACRunConfig, directory: Path) -> tuple[Path, Path, Path]:
@@ -286,35 +280,27 @@ def _sac_files(run: SACRunConfig, directory: Path) -> tuple[Path, Path, Path]:
 
 
 def _build_sac_run(run: SACRunConfig) -> tuple[Any, TransitionDataset, dict[str, Any]]:
-    import torch
-
-    threads = torch.get_num_threads()
-    # One thread, whoever calls: the thread count changes float reduction order, and the cached data must be the
-    # same whether a sweep worker (one thread) or a script on an idle machine builds it.
-    torch.set_num_threads(1)
     history: list[dict[str, float]] = []
     eval_rng = np.random.default_rng(np.random.SeedSequence([run.seed, 0x5AC, 2]))
-    try:
-        with (
-            contextlib.closing(gym.make(MUJOCO_ENV_ID, env_id=run.env_id)) as env,
-            contextlib.closing(gym.make(MUJOCO_ENV_ID, env_id=run.env_id)) as eval_env,
-        ):
+    with (
+        one_torch_thread(),
+        contextlib.closing(gym.make(MUJOCO_ENV_ID, env_id=run.env_id)) as env,
+        contextlib.closing(gym.make(MUJOCO_ENV_ID, env_id=run.env_id)) as eval_env,
+    ):
 
-            def stop(learner: Any, t: int) -> bool:
-                if t % run.eval_every:
-                    return False
-                res = evaluate(eval_env, learner.as_policy(True, eval_rng), run.eval_episodes, eval_rng, FALL_KEY)
-                history.append({"step": t, "mean_return": _round(res.mean_return)})
-                _LOG.info("SAC %s seed %d: step %d, return %.1f (stops at %.1f)", run.env_id, run.seed, t,
-                          res.mean_return, run.stop_return)  # fmt: skip
-                return res.mean_return >= run.stop_return
+        def stop(learner: Any, t: int) -> bool:
+            if t % run.eval_every:
+                return False
+            res = evaluate(eval_env, learner.as_policy(True, eval_rng), run.eval_episodes, eval_rng, FALL_KEY)
+            history.append({"step": t, "mean_return": _round(res.mean_return)})
+            _LOG.info("SAC %s seed %d: step %d, return %.1f (stops at %.1f)", run.env_id, run.seed, t,
+                      res.mean_return, run.stop_return)  # fmt: skip
+            return res.mean_return >= run.stop_return
 
-            rng = np.random.default_rng(np.random.SeedSequence([run.seed, 0x5AC]))
-            sac, replay = train_online(
-                env, run.max_steps, rng, config=run.sac, seed=run.seed, stop=stop, check_every=run.eval_every
-            )
-    finally:
-        torch.set_num_threads(threads)
+        rng = np.random.default_rng(np.random.SeedSequence([run.seed, 0x5AC]))
+        sac, replay = train_online(
+            env, run.max_steps, rng, config=run.sac, seed=run.seed, stop=stop, check_every=run.eval_every
+        )
     reached = bool(history) and history[-1]["mean_return"] >= run.stop_return
     meta = {"steps": len(replay), "reached": reached, "stop_return": _round(run.stop_return), "history": history}
     return sac, replay, meta
@@ -450,21 +436,9 @@ def _embedding(config: MuJoCoConfig) -> Any:
 
 
 def _episode_stats(data: TransitionDataset, env_id: str) -> dict[str, float]:
-    """Mean return (raw and normalised), length and fall share over the complete episodes of ``data``."""
-    bounds = data.episode_boundaries()
-    ends = bounds[1:] - 1
-    complete = data.terminations[ends] | data.truncations[ends]
-    if not complete.any():
-        return {"episodes": 0, "mean_return": 0.0, "normalised": 0.0, "mean_length": 0.0, "fall_rate": 0.0}
-    returns = np.add.reduceat(data.rewards.astype(np.float64), bounds[:-1])[complete]
-    falls = data.terminations[ends][complete]
-    return {
-        "episodes": int(complete.sum()),
-        "mean_return": _round(float(returns.mean())),
-        "normalised": _round(d4rl_normalised(env_id, float(returns.mean()))),
-        "mean_length": _round(float(np.diff(bounds)[complete].mean())),
-        "fall_rate": _round(float(falls.mean())),
-    }
+    """Mean return (raw and normalised), length and fall share over the complete episodes of ``data`` (a fall
+    is an unhealthy termination)."""
+    return summarise_episodes(data, data.terminations, "fall_rate", functools.partial(d4rl_normalised, env_id))
 
 
 def _correction_diagnostics(result: Any, source: TransitionDataset) -> dict[str, float]:
