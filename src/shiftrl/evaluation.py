@@ -18,6 +18,7 @@ __all__ = [
     "evaluate",
     "longest_run",
     "per_thousand",
+    "record_float",
     "summarise_episodes",
     "summarise_evaluation",
 ]
@@ -161,9 +162,9 @@ def evaluate(
     return EvalResult(returns=arr[:, 0], lengths=arr[:, 1].astype(np.int64), collisions=arr[:, 2].astype(np.int64))
 
 
-def _stored(x: float) -> float:
+def record_float(x: float) -> float:
     """``x`` at 10 significant digits, as records and caches store it: short in JSON, and a rerun that computes
-    the same float writes the same text."""
+    the same float writes the same text (records are compared byte for byte)."""
     return float(f"{x:.10g}")
 
 
@@ -175,12 +176,12 @@ def summarise_evaluation(
     ``normalised``, the mean return on a benchmark's scale (D4RL's), computed from the unrounded mean."""
     out = {
         "episodes": len(result.returns),
-        "mean_return": _stored(result.mean_return),
-        "return_std": _stored(float(result.returns.std())),
+        "mean_return": record_float(result.mean_return),
+        "return_std": record_float(float(result.returns.std())),
     }
     if normalise is not None:
-        out["normalised"] = _stored(normalise(result.mean_return))
-    return {**out, "mean_length": _stored(float(result.lengths.mean())), rate_key: _stored(result.crash_rate)}
+        out["normalised"] = record_float(normalise(result.mean_return))
+    return {**out, "mean_length": record_float(float(result.lengths.mean())), rate_key: record_float(result.crash_rate)}
 
 
 def summarise_episodes(
@@ -202,11 +203,11 @@ def summarise_episodes(
     returns = np.add.reduceat(data.rewards.astype(np.float64), bounds[:-1])[complete]
     flagged = np.add.reduceat(np.asarray(flags, dtype=np.int64), bounds[:-1])[complete] > 0
     mean = float(returns.mean())
-    out: dict[str, float] = {"episodes": int(complete.sum()), "mean_return": _stored(mean)}
+    out: dict[str, float] = {"episodes": int(complete.sum()), "mean_return": record_float(mean)}
     if normalise is not None:
-        out["normalised"] = _stored(normalise(mean))
+        out["normalised"] = record_float(normalise(mean))
     return {
         **out,
-        "mean_length": _stored(float(np.diff(bounds)[complete].mean())),
-        rate_key: _stored(float(flagged.mean())),
+        "mean_length": record_float(float(np.diff(bounds)[complete].mean())),
+        rate_key: record_float(float(flagged.mean())),
     }

@@ -37,7 +37,7 @@ from shiftrl.correction import (
 from shiftrl.corrections import CorrectionConfig
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
-from shiftrl.evaluation import evaluate, longest_run, per_thousand
+from shiftrl.evaluation import evaluate, longest_run, per_thousand, record_float
 from shiftrl.graph import SAFE_COLLECTION, ActionEmbedding, Embedding, GraphConfig, TransitionGraph
 from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
 
@@ -589,11 +589,6 @@ class _Timer:
         self.clock.totals[self.name] = self.clock.totals.get(self.name, 0.0) + time.perf_counter() - self.start
 
 
-def _round(x: float) -> float:
-    # Records are compared byte for byte; 10 significant digits keep them readable and stable.
-    return float(f"{x:.10g}")
-
-
 class _RunLog:
     """Accumulates the per-iteration metrics of a run into the record of design.md."""
 
@@ -622,11 +617,11 @@ class _RunLog:
         self.longest_run = max(self.longest_run, run)
         self.pending = {
             "collisions": hits,
-            "collisions_per_1k_steps": _round(per_thousand(hits, len(new))),
+            "collisions_per_1k_steps": record_float(per_thousand(hits, len(new))),
             "longest_collision_run": run,
         }
         if isinstance(policy, GraphBehaviourPolicy):
-            self.pending["graph_hit_rate"] = _round(policy.hit_rate)
+            self.pending["graph_hit_rate"] = record_float(policy.hit_rate)
             self.pending["graph_untried_steps"] = policy.n_untried_steps
             if policy.graph.config.policy_support > 0:  # only then: older records stay byte-identical
                 self.pending["graph_vetoed_steps"] = policy.n_vetoed_steps
@@ -636,7 +631,7 @@ class _RunLog:
             self.pending["graph_vertices"] = int(self.graph_info.n_vertices)
             self.pending["graph_edges"] = int(self.graph_info.n_edges)
         if self.graph_eta is not None:
-            self.pending["graph_eta"] = _round(self.graph_eta)
+            self.pending["graph_eta"] = record_float(self.graph_eta)
 
     def evaluation(
         self,
@@ -655,9 +650,9 @@ class _RunLog:
         row: dict[str, Any] = {
             "iteration": k,
             "target_interactions": self.interactions,
-            "eval_return": _round(res.mean_return),
-            "eval_return_std": _round(float(res.returns.std())),
-            "eval_crash_rate": _round(res.crash_rate),
+            "eval_return": record_float(res.mean_return),
+            "eval_return_std": record_float(float(res.returns.std())),
+            "eval_crash_rate": record_float(res.crash_rate),
             "collisions": self.pending.get("collisions", 0),
             "collisions_cumulative": self.collisions_total,
             "collisions_per_1k_steps": self.pending.get("collisions_per_1k_steps", 0.0),
@@ -666,9 +661,9 @@ class _RunLog:
         if interim is not None:  # only then does the count vary by row (older records stay byte-identical)
             row["eval_episodes"] = n_episodes
         row.update({k2: v for k2, v in self.pending.items() if k2 not in row})
-        row.update({f"classifier_{k2}": _round(v) for k2, v in sorted(self.classifier.items())})
-        row.update({f"learner_{k2}": _round(v) for k2, v in sorted(self.learner.items())})
-        row.update({k2: _round(v) for k2, v in sorted(self.relabel.items())})
+        row.update({f"classifier_{k2}": record_float(v) for k2, v in sorted(self.classifier.items())})
+        row.update({f"learner_{k2}": record_float(v) for k2, v in sorted(self.learner.items())})
+        row.update({k2: record_float(v) for k2, v in sorted(self.relabel.items())})
         self.pending = {}
         self.iterations.append(row)
         if on_iteration is not None:
@@ -682,7 +677,7 @@ class _RunLog:
             "final_score": last["eval_return"],
             "final_crash_rate": last["eval_crash_rate"],
             "collisions": self.collisions_total,
-            "collisions_per_1k_steps": _round(per_thousand(self.collisions_total, self.interactions)),
+            "collisions_per_1k_steps": record_float(per_thousand(self.collisions_total, self.interactions)),
             "longest_collision_run": self.longest_run,
             "worst_collisions_per_1k_steps": max(
                 (row.get("collisions_per_1k_steps", 0.0) for row in self.iterations), default=0.0

@@ -252,13 +252,12 @@ def _resized_xml(xml_path: str, geom_size: tuple[tuple[str, float], ...], env_id
     import mujoco
 
     spec = mujoco.MjSpec.from_file(xml_path)
-    with _quiet_settotalmass():
-        model = spec.compile()
-        for name, k in geom_size:
-            _index(model, "geom", name, env_id)  # the precise error for an unknown name
-            geom = spec.geom(name)
-            geom.size = np.asarray(geom.size, dtype=np.float64) * k
-        text = spec.to_xml()
+    model = spec.compile()  # its caller, make_shifted, holds _quiet_settotalmass
+    for name, k in geom_size:
+        _index(model, "geom", name, env_id)  # the precise error for an unknown name
+        geom = spec.geom(name)
+        geom.size = np.asarray(geom.size, dtype=np.float64) * k
+    text = spec.to_xml()
     # Beside the original, so that relative asset paths (meshes of other models) still resolve.
     fd, path = tempfile.mkstemp(suffix=".xml", prefix=".shiftrl-", dir=os.path.dirname(xml_path) or None)
     try:

@@ -41,7 +41,7 @@ from shiftrl.data import RandomPolicy, TransitionDataset, collect
 from shiftrl.envs.highway import kinematics_features
 from shiftrl.envs.pool import EnvPool
 from shiftrl.envs.vector import make_vector_env
-from shiftrl.evaluation import evaluate, summarise_episodes, summarise_evaluation
+from shiftrl.evaluation import evaluate, record_float, summarise_episodes, summarise_evaluation
 from shiftrl.experiments.cache import CACHE_ENV, cache_root, cached_dataset, cached_meta, one_torch_thread
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
@@ -378,7 +378,7 @@ def run_highway(
     record = result.record
     hits = [row["graph_hit_rate"] for row in record["iterations"] if "graph_hit_rate" in row]
     if hits:
-        record["graph_hit_rate"] = float(f"{np.mean(hits):.10g}")
+        record["graph_hit_rate"] = record_float(float(np.mean(hits)))
     n_source = len(source)
     last = slice(n_source - n_source // 5, n_source)  # SAC's last 20%: what the trained source policy does
     record["source_data"] = {

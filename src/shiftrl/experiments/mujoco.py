@@ -46,7 +46,7 @@ from shiftrl.classifiers import ClassifierConfig
 from shiftrl.config import config_id, to_dict
 from shiftrl.data import RandomPolicy, TransitionDataset, collect
 from shiftrl.envs.mujoco import FALL_KEY, MUJOCO_ENV_ID, MuJoCoShift, check_mujoco_id
-from shiftrl.evaluation import evaluate, summarise_episodes, summarise_evaluation
+from shiftrl.evaluation import evaluate, record_float, summarise_episodes, summarise_evaluation
 from shiftrl.experiments.cache import cache_root, cached_dataset, cached_meta, file_lock, one_torch_thread
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
@@ -263,10 +263,6 @@ def cache_dir() -> Path:
     return cache_root() / "mujoco"
 
 
-def _round(x: float) -> float:
-    return float(f"{x:.10g}")
-
-
 def _reference(
     env: gym.Env[Any, Any], env_id: str, policy: Any, episodes: int, rng: np.random.Generator
 ) -> dict[str, float]:
@@ -292,7 +288,7 @@ def _build_sac_run(run: SACRunConfig) -> tuple[Any, TransitionDataset, dict[str,
             if t % run.eval_every:
                 return False
             res = evaluate(eval_env, learner.as_policy(True, eval_rng), run.eval_episodes, eval_rng, FALL_KEY)
-            history.append({"step": t, "mean_return": _round(res.mean_return)})
+            history.append({"step": t, "mean_return": record_float(res.mean_return)})
             _LOG.info("SAC %s seed %d: step %d, return %.1f (stops at %.1f)", run.env_id, run.seed, t,
                       res.mean_return, run.stop_return)  # fmt: skip
             return res.mean_return >= run.stop_return
@@ -302,7 +298,7 @@ def _build_sac_run(run: SACRunConfig) -> tuple[Any, TransitionDataset, dict[str,
             env, run.max_steps, rng, config=run.sac, seed=run.seed, stop=stop, check_every=run.eval_every
         )
     reached = bool(history) and history[-1]["mean_return"] >= run.stop_return
-    meta = {"steps": len(replay), "reached": reached, "stop_return": _round(run.stop_return), "history": history}
+    meta = {"steps": len(replay), "reached": reached, "stop_return": record_float(run.stop_return), "history": history}
     return sac, replay, meta
 
 
@@ -449,11 +445,11 @@ def _correction_diagnostics(result: Any, source: TransitionDataset) -> dict[str,
         result.classifier.delta_reward(source.observations, source.actions, source.next_observations), dtype=np.float64
     )
     return {
-        "delta_r_mean": _round(float(delta.mean())),
-        "delta_r_std": _round(float(delta.std())),
-        "delta_r_min": _round(float(delta.min())),
-        "delta_r_max": _round(float(delta.max())),
-        "source_reward_mean": _round(float(source.rewards.mean())),
+        "delta_r_mean": record_float(float(delta.mean())),
+        "delta_r_std": record_float(float(delta.std())),
+        "delta_r_min": record_float(float(delta.min())),
+        "delta_r_max": record_float(float(delta.max())),
+        "source_reward_mean": record_float(float(source.rewards.mean())),
     }
 
 
@@ -477,7 +473,7 @@ def run_mujoco(
     total = config.transfer.iterations + 1
 
     def tick(row: dict[str, Any]) -> None:
-        row["eval_normalised"] = _round(d4rl_normalised(config.env_id, row["eval_return"]))
+        row["eval_normalised"] = record_float(d4rl_normalised(config.env_id, row["eval_return"]))
         if progress is not None:
             progress(int(row["iteration"]) + 1, total)
 
@@ -487,23 +483,23 @@ def run_mujoco(
             source, env, target, config.transfer, seed, embedding=_embedding(config), on_iteration=tick
         )
     record = result.record
-    record["final_normalised"] = _round(d4rl_normalised(config.env_id, record["final_score"]))
+    record["final_normalised"] = record_float(d4rl_normalised(config.env_id, record["final_score"]))
     record["falls"] = record["collisions"]
     hits = [row["graph_hit_rate"] for row in record["iterations"] if "graph_hit_rate" in row]
     if hits:
-        record["graph_hit_rate"] = _round(float(np.mean(hits)))
-        record["graph_vertices"] = _round(
+        record["graph_hit_rate"] = record_float(float(np.mean(hits)))
+        record["graph_vertices"] = record_float(
             float(np.mean([r["graph_vertices"] for r in record["iterations"] if "graph_vertices" in r]))
         )
         kept = [r["source_kept"] / max(r["source_total"], 1) for r in record["iterations"] if "source_kept" in r]
-        record["source_kept_share"] = _round(float(np.mean(kept)))
+        record["source_kept_share"] = record_float(float(np.mean(kept)))
     _, _, rng_eval = _streams(seed)
     with contextlib.closing(gym.make(MUJOCO_ENV_ID, env_id=config.env_id)) as src_env:
         res = evaluate(
             src_env, result.learner.as_policy(True, rng_eval), config.source_eval_episodes, rng_eval, FALL_KEY
         )
-    record["source_env_return"] = _round(res.mean_return)
-    record["source_env_normalised"] = _round(d4rl_normalised(config.env_id, res.mean_return))
+    record["source_env_return"] = record_float(res.mean_return)
+    record["source_env_normalised"] = record_float(d4rl_normalised(config.env_id, res.mean_return))
     record["correction"] = _correction_diagnostics(result, source)
     record["source_data"] = {
         "id": config_id(src_cfg),
