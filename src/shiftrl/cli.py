@@ -1,5 +1,5 @@
-"""The ``shiftrl`` command line: ``gridworld``, ``highway``, ``mujoco``, ``transfer``, ``evaluate``, ``render``,
-``report``, ``rerun``, ``methods``, ``config``.
+"""The ``shiftrl`` command line: ``gridworld``, ``highway``, ``mujoco``, ``transfer``, ``source-data``, ``evaluate``,
+``render``, ``report``, ``rerun``, ``methods``, ``config``.
 
 Errors a user can fix (bad values, bad files, bad layouts) print one line and exit with status 2 — no traceback.
 """
@@ -410,6 +410,42 @@ def transfer(
             env_kwargs=_env_kwargs(env_kwargs),
             imports=import_ or [],
             **options,
+        )
+
+    _run_guarded(go)
+
+
+@app.command("source-data")
+def source_data(
+    env: Annotated[
+        str, typer.Option("--env", help="shiftrl/MountainCarContinuous-v0 or shiftrl/Acrobot-v0 (the source).")
+    ],
+    out: Annotated[Path, typer.Option(help="The .npz to write (TransitionDataset.save; --source of transfer).")],
+    n: Annotated[int, typer.Option("--n", help="Transitions to collect (positive).")] = 100_000,
+    epsilon: Annotated[float, typer.Option(help="Probability of a uniformly random action at each step.")] = 0.1,
+    seed: Annotated[int, typer.Option(help="Seed of the resets and the policy's draws (non-negative).")] = 0,
+    env_kwargs: EnvKwargsOpt = None,
+) -> None:
+    """Source data for the classic-control development tasks: an ε-noisy energy-pumping controller's transitions.
+
+    The same options write the same file. Prints the complete episodes' mean return, length and goal rate.
+    """
+
+    def go() -> None:
+        from shiftrl.envs.classic import make_source_dataset
+        from shiftrl.evaluation import summarise_episodes
+
+        if out.suffix.lower() != ".npz":
+            raise UserError(f"--out: {out}: expected a .npz file name")
+        _count(n, "--n")
+        if seed < 0:
+            raise UserError(f"--seed: expected a non-negative integer, got {seed}")
+        data = make_source_dataset(env, n, epsilon, seed, **_env_kwargs(env_kwargs))
+        path = data.save(out)
+        stats = summarise_episodes(data, data.terminations, rate_key="goal_rate")
+        typer.echo(
+            f"{path}: {len(data)} transitions; {stats['episodes']} complete episodes, mean return "
+            f"{stats['mean_return']:.6g}, mean length {stats['mean_length']:.6g}, goal rate {stats['goal_rate']:.3g}"
         )
 
     _run_guarded(go)

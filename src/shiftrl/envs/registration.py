@@ -21,6 +21,17 @@ _SPECS: dict[str, dict[str, Any]] = {
     # Any Gymnasium MuJoCo env with a dynamics shift: gym.make("shiftrl/MuJoCo-v0", env_id="Walker2d-v5", ...).
     # No time limit of its own: the wrapped Gymnasium env keeps its own (1,000 steps for the locomotion tasks).
     "shiftrl/MuJoCo-v0": {"entry_point": "shiftrl.envs.mujoco:make_shifted", "kwargs": {}},
+    # Gymnasium's classic-control classes with their dynamics constants as kwargs; Gymnasium's time limits.
+    "shiftrl/MountainCarContinuous-v0": {
+        "entry_point": "shiftrl.envs.classic:ShiftedMountainCarEnv",
+        "kwargs": {},
+        "max_episode_steps": 999,
+    },
+    "shiftrl/Acrobot-v0": {
+        "entry_point": "shiftrl.envs.classic:ShiftedAcrobotEnv",
+        "kwargs": {},
+        "max_episode_steps": 500,
+    },
 }
 
 ENV_IDS: tuple[str, ...] = tuple(_SPECS)
@@ -31,4 +42,9 @@ def register_envs() -> None:
     """Register every id in :data:`ENV_IDS`; calling it again is a no-op (no 'overriding' warning)."""
     for env_id, spec in _SPECS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=spec["entry_point"], kwargs=dict(spec["kwargs"]))
+            gym.register(
+                id=env_id,
+                entry_point=spec["entry_point"],
+                kwargs=dict(spec["kwargs"]),
+                max_episode_steps=spec.get("max_episode_steps"),
+            )
