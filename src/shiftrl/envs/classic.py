@@ -37,6 +37,7 @@ __all__ = [
     "MountainCarDynamics",
     "MountainCarPumpingPolicy",
     "ShiftedAcrobotEnv",
+    "TARGET_KWARGS",
     "ShiftedMountainCarEnv",
     "make_source_dataset",
     "pumping_policy",
@@ -50,6 +51,10 @@ ACROBOT_ID = "shiftrl/Acrobot-v0"
 
 CLASSIC_IDS: tuple[str, ...] = (MOUNTAIN_CAR_ID, ACROBOT_ID)
 """The ids :func:`make_source_dataset` has a heuristic controller for."""
+
+TARGET_KWARGS: dict[str, dict[str, float]] = {MOUNTAIN_CAR_ID: {"power": 0.0006}, ACROBOT_ID: {"link_mass_2": 2.0}}
+"""The development tasks' targets (the source is each id's defaults): 40% of the engine power, a second link of
+twice the mass. docs/method.md says why these values."""
 
 
 def _positive(name: str, value: Any) -> float:
