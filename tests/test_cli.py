@@ -27,7 +27,18 @@ def invoke(*args: str) -> tuple[int, str, str]:
 def test_help_lists_verbs() -> None:
     code, out, _ = invoke("--help")
     assert code == 0
-    for verb in ("gridworld", "highway", "transfer", "evaluate", "render", "report", "rerun", "methods", "config"):
+    for verb in (
+        "gridworld",
+        "highway",
+        "transfer",
+        "source-data",
+        "evaluate",
+        "render",
+        "report",
+        "rerun",
+        "methods",
+        "config",
+    ):
         assert verb in out
 
 
