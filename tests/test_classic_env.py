@@ -57,7 +57,6 @@ def test_acrobot_link_mass_2_enters_the_equations_of_motion() -> None:
     }.items():
         derivatives = ShiftedAcrobotEnv(link_mass_2=m2)._dsdt(state)
         np.testing.assert_allclose(derivatives, [0.0, 0.0, -(d2 * dd2 + phi1) / d1, dd2, 0.0], rtol=1e-12, atol=1e-12)
-    assert 19.6 / 3.875 == pytest.approx(5.0580645161)
 
 
 @pytest.mark.parametrize("name", ACROBOT_KWARGS)
