@@ -280,18 +280,43 @@ def highway(
 @app.command()
 def mujoco(
     env: Annotated[
-        str, typer.Option("--env", help="Gymnasium MuJoCo id: HalfCheetah-v5, Hopper-v5, Walker2d-v5, Ant-v5.")
-    ] = "HalfCheetah-v5",
+        str | None,
+        typer.Option("--env", help="Gymnasium MuJoCo id: HalfCheetah-v5 (default), Hopper-v5, Walker2d-v5, Ant-v5."),
+    ] = None,
     shift: Annotated[
         list[str] | None,
         typer.Option(
             "--shift",
             help="The target's dynamics shift, KEY=VALUE (repeatable): gravity=K (gravity × K), friction=K (every "
-            "geom's friction × K, the floor's too), joint_range:JOINT=K (a broken joint: JOINT's range × K about "
-            "its reference pose), geom_size:GEOM=K (GEOM's size × K; mass follows). E.g. --shift gravity=0.5 or "
-            "--shift joint_range:foot_joint=0.2. Without --shift, the target is the source.",
+            "geom's friction × K, the floor's too), body_friction=K (the sliding friction of every geom but the "
+            "floor × K), joint_range:JOINT=K (a broken joint: JOINT's range × K about its reference pose), "
+            "geom_size:GEOM=K (GEOM's size × K; mass follows). E.g. --shift gravity=0.5 or --shift "
+            "joint_range:foot_joint=0.2. Without --shift, the target is the source. ODRL's friction-K tasks: "
+            "friction=K for Ant, HalfCheetah and Walker2d (their floor inherits the file's scaled friction), "
+            "body_friction=K for Hopper (floor stays 1.0, so by MuJoCo's larger-of-the-pair rule K < 1 changes "
+            "only contacts where the body's geom is the larger).",
         ),
     ] = None,
+    task: Annotated[
+        str | None,
+        typer.Option(
+            "--task",
+            help="One of ODRL's 80 MuJoCo tasks by name, e.g. halfcheetah-gravity-0.5, "
+            "walker2d-kinematic-footjnt-hard, hopper-morph-torso-easy: {ant,halfcheetah,hopper,walker2d}-"
+            "{friction,gravity}-{0.1,0.5,2.0,5.0}, -kinematic-JOINT-LEVEL, -morph-PART-LEVEL (LEVEL: easy, "
+            "medium, hard). Its env and shift build ODRL's model file; normalised scores use ODRL's reference "
+            "returns of the task. Not with --env or --shift.",
+        ),
+    ] = None,
+    base_model: Annotated[
+        str,
+        typer.Option(
+            "--base-model",
+            help="gymnasium (default: Gymnasium v5's model, on which the cached source data and the committed "
+            "records were made) or odrl (ODRL's base model: Walker2d's right foot friction 0.9 instead of 1.9; "
+            "Ant, HalfCheetah, Hopper are the same).",
+        ),
+    ] = "gymnasium",
     methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0,1,2,3,4",
     preset: Annotated[
@@ -326,11 +351,22 @@ def mujoco(
     # One line per paragraph above: --help rewraps each paragraph to the terminal but keeps a line break as is.
 
     def go() -> None:
-        from shiftrl.envs.mujoco import check_mujoco_id, parse_shifts
+        from shiftrl.envs.mujoco import check_base_model, check_mujoco_id, parse_shifts
         from shiftrl.experiments import mujoco as mj
 
-        check_mujoco_id(env)
-        target_shift = parse_shifts(shift or [])
+        if task is not None:
+            if env is not None or shift:
+                given = " and ".join(o for o, v in (("--env", env), ("--shift", shift)) if v)
+                raise UserError(f"--task: names the env and the shift itself; not together with {given}")
+            from shiftrl.envs.odrl import odrl_task
+
+            odrl = odrl_task(task)
+            env_id, target_shift = odrl.env_id, odrl.shift
+        else:
+            env_id = "HalfCheetah-v5" if env is None else env
+            check_mujoco_id(env_id)
+            target_shift = parse_shifts(shift or [])
+        check_base_model(base_model, env_id)
         if dataset is not None and dataset not in ("medium", "medium-replay"):
             raise UserError(f"--dataset: expected medium or medium-replay, got {dataset!r}")
         options = _sweep_options(
@@ -340,7 +376,7 @@ def mujoco(
             raise UserError(f"--preset: unknown preset {preset!r} (valid: {', '.join(mj.PRESETS)})")
         from dataclasses import replace
 
-        changes: dict[str, Any] = {"env_id": env, "shift": target_shift}
+        changes: dict[str, Any] = {"env_id": env_id, "shift": target_shift, "task": task, "base_model": base_model}
         if dataset is not None:
             changes["dataset"] = dataset
         base = replace(mj.PRESETS[preset], **changes)

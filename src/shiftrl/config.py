@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 __all__ = [
+    "ADDED_FIELD",
     "FieldInfo",
     "apply_overrides",
     "canonical_json",
@@ -63,6 +64,12 @@ __all__ = [
 T = TypeVar("T")
 
 _MISSING = dataclasses.MISSING
+
+ADDED_FIELD: typing.Mapping[str, Any] = types.MappingProxyType({"written_if_set": True})
+"""Metadata of a field added to a config after records of it exist (``field(default=..., metadata=ADDED_FIELD)``):
+:func:`to_dict` writes it, and :func:`config_id` hashes it, only when it differs from its default, so every config
+saved before the field existed keeps its content id (its run ids and cache keys); :func:`from_dict` reads a missing
+key as the default, so the round trip holds."""
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -253,6 +260,7 @@ def _to_jsonable(value: Any, path: str, annotation: Any) -> Any:
         return {
             f.name: _to_jsonable(getattr(value, f.name), prefix + f.name, hints.get(f.name, Any))
             for f in _init_fields(type(value))
+            if not (f.metadata.get("written_if_set") and getattr(value, f.name) == _default_of(f))
         }
     if value is None or isinstance(value, (bool, str)):
         return value

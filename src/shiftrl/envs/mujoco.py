@@ -15,6 +15,19 @@ Gymnasium MuJoCo environment (``HalfCheetah-v5``, ``Hopper-v5``, ``Walker2d-v5``
   half-length) times k, applied to the model *before* it is compiled (``mujoco.MjSpec``), so the geom's mass and
   inertia follow from its density. Where the geom's body and joints sit is unchanged (a longer capsule grows
   about its centre).
+* ``body_friction=k`` — the *sliding* friction of every geom but the floor times k; the floor and the torsional
+  and rolling coefficients stay. This is ODRL's Hopper friction task: with the floor at 1.0, MuJoCo's
+  larger-of-the-pair rule makes k < 1 change only the contacts where the body's geom is the larger (the foot's
+  2.0). ODRL's Ant, HalfCheetah and Walker2d friction files scale every geom, the floor included (it inherits the
+  default friction the file scales): that is ``friction=k``.
+* ``geom_fromto``, ``geom_pos``, ``body_pos``, ``joint_pos`` — ``{name: values}`` in the parent body's frame, set
+  before compiling: ODRL's morphology files, whose limbs are moved and resized this way (a geom given ``fromto``
+  takes its position, orientation and half-length from it; mass and inertia follow). :mod:`shiftrl.envs.odrl`
+  holds ODRL's values; ``--shift`` does not take these four.
+
+``base_model="odrl"`` makes the model ODRL's instead of Gymnasium v5's where the two differ: only Walker2d's right
+foot's sliding friction (``foot_geom``: Gymnasium v5 1.9, ODRL 0.9). The default, ``"gymnasium"``, keeps
+Gymnasium v5's model, so that the source env, cached source data and the committed records stay what they were.
 
 :func:`make_shifted` is registered as ``shiftrl/MuJoCo-v0``: ``gym.make("shiftrl/MuJoCo-v0",
 env_id="Walker2d-v5", joint_range={"foot_joint": 0.2})``. The shift is thus part of the env's kwargs
@@ -38,13 +51,17 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
+from shiftrl.config import ADDED_FIELD
+
 __all__ = [
+    "BASE_MODELS",
     "FALL_KEY",
     "MUJOCO_ENV_ID",
     "SHIFT_KEYS",
     "FallInfo",
     "MuJoCoShift",
     "anchored_range",
+    "check_base_model",
     "check_mujoco_id",
     "make_shifted",
     "parse_shifts",
@@ -56,8 +73,18 @@ MUJOCO_ENV_ID = "shiftrl/MuJoCo-v0"
 FALL_KEY = "fall"
 """The info key :class:`FallInfo` adds: an unhealthy termination."""
 
-SHIFT_KEYS: tuple[str, ...] = ("gravity", "friction", "joint_range:<joint>", "geom_size:<geom>")
+SHIFT_KEYS: tuple[str, ...] = ("gravity", "friction", "body_friction", "joint_range:<joint>", "geom_size:<geom>")
 """The ``KEY=VALUE`` forms of :func:`parse_shifts` (``shiftrl mujoco --shift``)."""
+
+
+BASE_MODELS: tuple[str, ...] = ("gymnasium", "odrl")
+"""The base models of ``make_shifted(base_model=...)``: Gymnasium v5's (the default) or ODRL's."""
+
+_ODRL_BASE_FRICTION: Mapping[str, Mapping[str, float]] = {"Walker2d-v5": {"foot_geom": 0.9}}
+"""Where ODRL's base model (its envs/mujoco/assets/<robot>.xml) differs from Gymnasium v5's: sliding friction per
+geom. Ant-v5, HalfCheetah-v5 and Hopper-v5 compile to ODRL's base model as they ship."""
+
+_ODRL_BASES = ("Ant-v5", "HalfCheetah-v5", "Hopper-v5", "Walker2d-v5")
 
 
 def _scale(name: str, value: Any) -> float:
@@ -85,6 +112,28 @@ def _named_scales(name: str, value: Any) -> tuple[tuple[str, float], ...]:
     return tuple(sorted(pairs))
 
 
+def _named_vectors(name: str, value: Any, length: int) -> tuple[tuple[str, tuple[float, ...]], ...]:
+    if value is None:
+        return ()
+    expected = f"a mapping of names to {length} finite numbers"
+    try:
+        items = list(value.items() if isinstance(value, Mapping) else value)
+        pairs = [(str(k), tuple(float(x) for x in v)) for k, v in items]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected {expected}, got {value!r}") from None
+    for k, v in pairs:
+        if len(v) != length or not all(math.isfinite(x) for x in v):
+            raise ValueError(f"{name}:{k}: expected {length} finite numbers, got {v!r}")
+    names = [k for k, _ in pairs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{name}: a name repeats in {names}")
+    return tuple(sorted(pairs))
+
+
+_PLACEMENTS = (("geom_fromto", 6), ("geom_pos", 3), ("body_pos", 3), ("joint_pos", 3))
+"""The fields that set values (not scales) before compiling, with their lengths."""
+
+
 @dataclass(frozen=True)
 class MuJoCoShift:
     """A dynamics shift of a MuJoCo model; the default is no shift (every scale 1)."""
@@ -97,12 +146,25 @@ class MuJoCoShift:
     """``(joint name, k)``: the joint's range shrinks (k < 1) or grows about its anchor clip(0, lo, hi)."""
     geom_size: tuple[tuple[str, float], ...] = field(default=())
     """``(geom name, k)``: the geom's size parameters times k, before compiling (mass follows the density)."""
+    body_friction: float = field(default=1.0, metadata=ADDED_FIELD)
+    """Scale of the sliding friction of every geom but the floor (ODRL's Hopper friction task)."""
+    geom_fromto: tuple[tuple[str, tuple[float, ...]], ...] = field(default=(), metadata=ADDED_FIELD)
+    """``(geom name, (x1, y1, z1, x2, y2, z2))``: the geom's segment in its body's frame, before compiling."""
+    geom_pos: tuple[tuple[str, tuple[float, ...]], ...] = field(default=(), metadata=ADDED_FIELD)
+    """``(geom name, (x, y, z))``: the geom's position in its body's frame, before compiling."""
+    body_pos: tuple[tuple[str, tuple[float, ...]], ...] = field(default=(), metadata=ADDED_FIELD)
+    """``(body name, (x, y, z))``: the body's position in its parent's frame, before compiling."""
+    joint_pos: tuple[tuple[str, tuple[float, ...]], ...] = field(default=(), metadata=ADDED_FIELD)
+    """``(joint name, (x, y, z))``: the joint's anchor in its body's frame, before compiling."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "gravity", _scale("gravity", self.gravity))
         object.__setattr__(self, "friction", _scale("friction", self.friction))
         object.__setattr__(self, "joint_range", _named_scales("joint_range", self.joint_range))
         object.__setattr__(self, "geom_size", _named_scales("geom_size", self.geom_size))
+        object.__setattr__(self, "body_friction", _scale("body_friction", self.body_friction))
+        for name, length in _PLACEMENTS:
+            object.__setattr__(self, name, _named_vectors(name, getattr(self, name), length))
 
     @classmethod
     def from_kwargs(cls, kwargs: Mapping[str, Any]) -> MuJoCoShift:
@@ -112,6 +174,8 @@ class MuJoCoShift:
             friction=kwargs.get("friction", 1.0),
             joint_range=_named_scales("joint_range", kwargs.get("joint_range")),
             geom_size=_named_scales("geom_size", kwargs.get("geom_size")),
+            body_friction=kwargs.get("body_friction", 1.0),
+            **{name: _named_vectors(name, kwargs.get(name), n) for name, n in _PLACEMENTS},
         )
 
     def to_kwargs(self) -> dict[str, Any]:
@@ -125,6 +189,11 @@ class MuJoCoShift:
             out["joint_range"] = dict(self.joint_range)
         if self.geom_size:
             out["geom_size"] = dict(self.geom_size)
+        if self.body_friction != 1.0:
+            out["body_friction"] = self.body_friction
+        for name, _ in _PLACEMENTS:
+            if getattr(self, name):
+                out[name] = {k: list(v) for k, v in getattr(self, name)}
         return out
 
     @property
@@ -133,9 +202,12 @@ class MuJoCoShift:
 
     def label(self) -> str:
         """A short human label, e.g. ``gravity=0.5`` or ``joint_range:foot_joint=0.2`` (``none`` for no shift)."""
-        parts = [f"{k}={v:g}" for k, v in (("gravity", self.gravity), ("friction", self.friction)) if v != 1.0]
+        scalars = (("gravity", self.gravity), ("friction", self.friction), ("body_friction", self.body_friction))
+        parts = [f"{k}={v:g}" for k, v in scalars if v != 1.0]
         parts += [f"joint_range:{n}={v:g}" for n, v in self.joint_range]
         parts += [f"geom_size:{n}={v:g}" for n, v in self.geom_size]
+        for name, _ in _PLACEMENTS:
+            parts += [f"{name}:{n}=" + "/".join(f"{x:g}" for x in v) for n, v in getattr(self, name)]
         return ",".join(parts) or "none"
 
 
@@ -153,7 +225,7 @@ def parse_shifts(items: Sequence[str]) -> MuJoCoShift:
         except ValueError:
             raise ValueError(f"--shift {key}: expected a finite scale > 0, got {text!r}") from None
         kind, colon, name = key.partition(":")
-        if kind in ("gravity", "friction") and not colon:
+        if kind in ("gravity", "friction", "body_friction") and not colon:
             if kind in scalars:
                 raise ValueError(f"--shift {kind}: given twice")
             scalars[kind] = _scale(f"--shift {kind}", value)
@@ -166,6 +238,7 @@ def parse_shifts(items: Sequence[str]) -> MuJoCoShift:
     return MuJoCoShift(
         gravity=scalars.get("gravity", 1.0),
         friction=scalars.get("friction", 1.0),
+        body_friction=scalars.get("body_friction", 1.0),
         joint_range=tuple(named["joint_range"].items()),
         geom_size=tuple(named["geom_size"].items()),
     )
@@ -192,22 +265,36 @@ def check_mujoco_id(env_id: str) -> None:
         raise ValueError(f"--env: {env_id!r} is not a MuJoCo env (its entry point is {entry!r})")
 
 
+def _obj(kind: str) -> Any:
+    import mujoco
+
+    return {"joint": mujoco.mjtObj.mjOBJ_JOINT, "geom": mujoco.mjtObj.mjOBJ_GEOM, "body": mujoco.mjtObj.mjOBJ_BODY}[
+        kind
+    ]
+
+
+def check_base_model(base_model: str, env_id: str) -> None:
+    """Raise ``ValueError`` unless ``base_model`` is one of :data:`BASE_MODELS` and exists for ``env_id``."""
+    if base_model not in BASE_MODELS:
+        raise ValueError(f"base_model: expected one of {', '.join(BASE_MODELS)}, got {base_model!r}")
+    if base_model == "odrl" and env_id not in _ODRL_BASES:
+        raise ValueError(f"base_model: ODRL has no model of {env_id!r} (its: {', '.join(_ODRL_BASES)})")
+
+
 def _names(model: Any, kind: str, count: int) -> list[str]:
     import mujoco
 
-    obj = mujoco.mjtObj.mjOBJ_JOINT if kind == "joint" else mujoco.mjtObj.mjOBJ_GEOM
-    return [mujoco.mj_id2name(model, obj, i) or "" for i in range(count)]
+    return [mujoco.mj_id2name(model, _obj(kind), i) or "" for i in range(count)]
 
 
-def _index(model: Any, kind: str, name: str, env_id: str) -> int:
+def _index(model: Any, kind: str, name: str, env_id: str, field_name: str | None = None) -> int:
     import mujoco
 
-    obj = mujoco.mjtObj.mjOBJ_JOINT if kind == "joint" else mujoco.mjtObj.mjOBJ_GEOM
-    i = int(mujoco.mj_name2id(model, obj, name))
+    i = int(mujoco.mj_name2id(model, _obj(kind), name))
     if i < 0:
-        count = model.njnt if kind == "joint" else model.ngeom
+        count = {"joint": model.njnt, "geom": model.ngeom, "body": model.nbody}[kind]
         known = ", ".join(n for n in _names(model, kind, count) if n)
-        field_name = "joint_range" if kind == "joint" else "geom_size"
+        field_name = field_name or ("joint_range" if kind == "joint" else "geom_size")
         raise ValueError(f"{field_name}:{name}: {env_id} has no {kind} {name!r} (its {kind}s: {known})")
     return i
 
@@ -246,17 +333,44 @@ def _quiet_settotalmass() -> Iterator[None]:
         mujoco.set_mju_user_warning(previous)
 
 
-@contextlib.contextmanager
-def _resized_xml(xml_path: str, geom_size: tuple[tuple[str, float], ...], env_id: str) -> Iterator[str]:
-    """A temporary copy of the model file with the named geoms' sizes scaled (removed after use)."""
+def _edits_spec(shift: MuJoCoShift) -> bool:
+    """Whether the shift changes the model before it is compiled."""
+    return bool(shift.geom_size) or any(getattr(shift, name) for name, _ in _PLACEMENTS)
+
+
+def _edited_spec(xml_path: str, shift: MuJoCoShift, env_id: str) -> Any:
+    """The model file's ``MjSpec`` with the shift's geom sizes and placements applied."""
     import mujoco
 
     spec = mujoco.MjSpec.from_file(xml_path)
     model = spec.compile()  # its caller, make_shifted, holds _quiet_settotalmass
-    for name, k in geom_size:
+    for name, k in shift.geom_size:
         _index(model, "geom", name, env_id)  # the precise error for an unknown name
         geom = spec.geom(name)
         geom.size = np.asarray(geom.size, dtype=np.float64) * k
+    for name, fromto in shift.geom_fromto:
+        _index(model, "geom", name, env_id, "geom_fromto")
+        geom = spec.geom(name)
+        # MuJoCo refuses a geom with both pos and fromto; the segment gives position and orientation.
+        geom.pos = [0.0, 0.0, 0.0]
+        geom.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+        geom.quat = [1.0, 0.0, 0.0, 0.0]
+        geom.fromto = list(fromto)
+    for name, pos in shift.geom_pos:
+        _index(model, "geom", name, env_id, "geom_pos")
+        spec.geom(name).pos = list(pos)
+    for name, pos in shift.body_pos:
+        _index(model, "body", name, env_id, "body_pos")
+        spec.body(name).pos = list(pos)
+    for name, pos in shift.joint_pos:
+        _index(model, "joint", name, env_id, "joint_pos")
+        spec.joint(name).pos = list(pos)
+    return spec
+
+
+@contextlib.contextmanager
+def _edited_xml(spec: Any, xml_path: str) -> Iterator[str]:
+    """A temporary model file of ``spec`` beside ``xml_path`` (removed after use)."""
     text = spec.to_xml()
     # Beside the original, so that relative asset paths (meshes of other models) still resolve.
     fd, path = tempfile.mkstemp(suffix=".xml", prefix=".shiftrl-", dir=os.path.dirname(xml_path) or None)
@@ -269,10 +383,49 @@ def _resized_xml(xml_path: str, geom_size: tuple[tuple[str, float], ...], env_id
             os.remove(path)
 
 
+def _use_model(unwrapped: Any, model: Any) -> None:
+    """Make a MujocoEnv (just built, not reset) run on ``model``: its data, initial state and renderer."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    unwrapped.model, unwrapped.data = model, data
+    unwrapped.init_qpos = data.qpos.ravel().copy()
+    unwrapped.init_qvel = data.qvel.ravel().copy()
+    renderer = getattr(unwrapped, "mujoco_renderer", None)
+    if renderer is not None:
+        renderer.model, renderer.data = model, data
+
+
+def _floor(model: Any) -> int:
+    """The floor's geom: the plane attached to the world (every model here has one)."""
+    import mujoco
+
+    planes = [
+        i
+        for i in range(model.ngeom)
+        if int(model.geom_type[i]) == int(mujoco.mjtGeom.mjGEOM_PLANE) and int(model.geom_bodyid[i]) == 0
+    ]
+    if len(planes) != 1:
+        raise ValueError(f"body_friction: expected one floor plane in the model, found {len(planes)}")
+    return planes[0]
+
+
+def _apply_base(model: Any, base_model: str, env_id: str) -> None:
+    """ODRL's base model where it differs from Gymnasium v5's (a no-op for ``gymnasium``)."""
+    if base_model == "gymnasium":
+        return
+    for name, mu in _ODRL_BASE_FRICTION.get(env_id, {}).items():
+        model.geom_friction[_index(model, "geom", name, env_id, "base_model")][0] = mu
+
+
 def _apply_compiled(model: Any, shift: MuJoCoShift, env_id: str) -> None:
     """Gravity, friction and joint ranges, changed in the compiled model in place."""
     model.opt.gravity[:] = np.asarray(model.opt.gravity) * shift.gravity
     model.geom_friction[:] = np.asarray(model.geom_friction) * shift.friction
+    if shift.body_friction != 1.0:
+        floor = _floor(model)
+        body = np.arange(model.ngeom) != floor
+        model.geom_friction[body, 0] = np.asarray(model.geom_friction)[body, 0] * shift.body_friction
     for name, k in shift.joint_range:
         j = _index(model, "joint", name, env_id)
         if not bool(model.jnt_limited[j]):
@@ -301,28 +454,53 @@ def make_shifted(
     friction: float = 1.0,
     joint_range: Mapping[str, float] | None = None,
     geom_size: Mapping[str, float] | None = None,
+    body_friction: float = 1.0,
+    geom_fromto: Mapping[str, Sequence[float]] | None = None,
+    geom_pos: Mapping[str, Sequence[float]] | None = None,
+    body_pos: Mapping[str, Sequence[float]] | None = None,
+    joint_pos: Mapping[str, Sequence[float]] | None = None,
+    base_model: str = "gymnasium",
     **env_kwargs: Any,
 ) -> gym.Env[Any, Any]:
     """``gym.make(env_id, **env_kwargs)`` with the dynamics shift applied to its model (see the module docstring).
 
-    Raises ``ValueError`` naming the field for an env that is not MuJoCo, a joint or geom the model does not
-    have, or a scale that is not finite and > 0.
+    ``base_model``: ``"gymnasium"`` (default: Gymnasium v5's model as it ships, the model of the cached source data
+    and the committed records) or ``"odrl"`` (ODRL's base model: Walker2d-v5's right foot's friction 0.9 instead
+    of 1.9; the other three robots are the same). Raises ``ValueError`` naming the field for an env that is not
+    MuJoCo, a joint, geom or body the model does not have, a scale that is not finite and > 0, or a base model
+    ODRL does not have.
     """
     check_mujoco_id(env_id)
+    check_base_model(base_model, env_id)
     shift = MuJoCoShift.from_kwargs(
-        {"gravity": gravity, "friction": friction, "joint_range": joint_range, "geom_size": geom_size}
+        {
+            "gravity": gravity,
+            "friction": friction,
+            "joint_range": joint_range,
+            "geom_size": geom_size,
+            "body_friction": body_friction,
+            "geom_fromto": geom_fromto,
+            "geom_pos": geom_pos,
+            "body_pos": body_pos,
+            "joint_pos": joint_pos,
+        }
     )
     with _quiet_settotalmass():
-        if shift.geom_size:
+        if _edits_spec(shift):
             with contextlib.closing(gym.make(env_id, **env_kwargs)) as probe:
                 unwrapped: Any = probe.unwrapped  # a MujocoEnv: its model file
                 xml_path = str(unwrapped.fullpath)
-            with _resized_xml(xml_path, shift.geom_size, env_id) as path:
+            spec = _edited_spec(xml_path, shift, env_id)
+            with _edited_xml(spec, xml_path) as path:
                 env = gym.make(env_id, **{**env_kwargs, "xml_file": path})
+            # The written file holds about 7 significant digits (joint ranges, sizes: errors ~1e-7); the env runs
+            # on the spec compiled directly, whose fields are the values set.
+            _use_model(env.unwrapped, spec.compile())
         else:
             env = gym.make(env_id, **env_kwargs)
     try:
         base: Any = env.unwrapped  # a MujocoEnv
+        _apply_base(base.model, base_model, env_id)
         _apply_compiled(base.model, shift, env_id)
     except ValueError:
         env.close()

@@ -43,9 +43,9 @@ import numpy as np
 
 from shiftrl._io import atomic_write_text
 from shiftrl.classifiers import ClassifierConfig
-from shiftrl.config import config_id, to_dict
+from shiftrl.config import ADDED_FIELD, config_id, to_dict
 from shiftrl.data import RandomPolicy, TransitionDataset, collect
-from shiftrl.envs.mujoco import FALL_KEY, MUJOCO_ENV_ID, MuJoCoShift, check_mujoco_id
+from shiftrl.envs.mujoco import FALL_KEY, MUJOCO_ENV_ID, MuJoCoShift, check_base_model, check_mujoco_id
 from shiftrl.evaluation import evaluate, record_float, summarise_episodes, summarise_evaluation
 from shiftrl.experiments.cache import cache_root, cached_dataset, cached_meta, file_lock, one_torch_thread
 from shiftrl.experiments.runner import ProgressCallback
@@ -121,9 +121,12 @@ class SACRunConfig:
     """Seed of the SAC run (resets, actions, network init)."""
     cache_format: int = _CACHE_FORMAT
     """Version of the way the run is made (part of the key)."""
+    base_model: str = field(default="gymnasium", metadata=ADDED_FIELD)
+    """``gymnasium`` (Gymnasium v5's model as it ships) or ``odrl`` (ODRL's base model; only Walker2d differs)."""
 
     def __post_init__(self) -> None:
         check_mujoco_id(self.env_id)
+        check_base_model(self.base_model, self.env_id)
         if not 0.0 < self.expert_fraction <= 1.0:
             raise ValueError(f"expert_fraction: expected a fraction in (0, 1], got {self.expert_fraction}")
         for name in ("max_steps", "eval_every", "eval_episodes"):
@@ -136,6 +139,15 @@ class SACRunConfig:
     def stop_return(self) -> float:
         """The return at which SAC stops: ``expert_fraction`` × D4RL's expert reference."""
         return self.expert_fraction * D4RL_REFERENCES[_task(self.env_id)][1]
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """``gym.make(MUJOCO_ENV_ID, **kwargs)`` of the source (no shift)."""
+        return _source_kwargs(self.env_id, self.base_model)
+
+
+def _source_kwargs(env_id: str, base_model: str) -> dict[str, Any]:
+    # base_model only when it is not the default: the policy files and records of before keep their env kwargs.
+    return {"env_id": env_id} | ({} if base_model == "gymnasium" else {"base_model": base_model})
 
 
 @dataclass(frozen=True)
@@ -202,9 +214,25 @@ class MuJoCoConfig:
     )
     """Algorithm 2: method, iterations × extra interactions, learner, classifiers, graph (``graph.n_bins`` bins per
     component of φ; ``graph.action_n_bins`` per action dimension)."""
+    task: str | None = field(default=None, metadata=ADDED_FIELD)
+    """ODRL's task name (``shiftrl mujoco --task``, :mod:`shiftrl.envs.odrl`): ``env_id`` and ``shift`` must be
+    its own, and every normalised score uses ODRL's reference returns of it. None: D4RL's references."""
+    base_model: str = field(default="gymnasium", metadata=ADDED_FIELD)
+    """Model of source and target: ``gymnasium`` (Gymnasium v5's, the default: the source data cached and the
+    records committed were made on it) or ``odrl`` (ODRL's base model: Walker2d's right foot friction 0.9, not 1.9)."""
 
     def __post_init__(self) -> None:
         check_mujoco_id(self.env_id)
+        check_base_model(self.base_model, self.env_id)
+        if self.task is not None:
+            from shiftrl.envs.odrl import odrl_task
+
+            odrl = odrl_task(self.task)
+            if (odrl.env_id, odrl.shift) != (self.env_id, self.shift):
+                raise ValueError(
+                    f"task: {self.task!r} is {odrl.env_id} with shift {odrl.shift.label()}, "
+                    f"got env_id {self.env_id} with shift {self.shift.label()}"
+                )
         if _task(self.env_id) not in D4RL_REFERENCES:
             raise ValueError(f"env_id: D4RL has no reference scores for {self.env_id!r} (known: Hopper, Walker2d, …)")
         for name in (
@@ -238,7 +266,15 @@ class MuJoCoConfig:
 
     def target_kwargs(self) -> dict[str, Any]:
         """``gym.make(MUJOCO_ENV_ID, **kwargs)`` of the target."""
-        return {"env_id": self.env_id, **self.shift.to_kwargs()}
+        return {**_source_kwargs(self.env_id, self.base_model), **self.shift.to_kwargs()}
+
+    def normalised(self, value: float) -> float:
+        """The normalised score of return ``value``: ODRL's references of ``task`` if given, else D4RL's."""
+        if self.task is None:
+            return d4rl_normalised(self.env_id, value)
+        from shiftrl.envs.odrl import odrl_task
+
+        return odrl_task(self.task).normalised(value)
 
 
 def source_data_config(config: MuJoCoConfig, seed: int) -> SourceDataConfig:
@@ -251,6 +287,7 @@ def source_data_config(config: MuJoCoConfig, seed: int) -> SourceDataConfig:
         eval_every=config.sac_eval_every,
         eval_episodes=config.sac_eval_episodes,
         seed=seed if config.source_seed is None else config.source_seed,
+        base_model=config.base_model,
     )
     return SourceDataConfig(
         run=run, kind=config.dataset, n_transitions=config.n_source, reference_episodes=config.reference_episodes
@@ -280,8 +317,8 @@ def _build_sac_run(run: SACRunConfig) -> tuple[Any, TransitionDataset, dict[str,
     eval_rng = np.random.default_rng(np.random.SeedSequence([run.seed, 0x5AC, 2]))
     with (
         one_torch_thread(),
-        contextlib.closing(gym.make(MUJOCO_ENV_ID, env_id=run.env_id)) as env,
-        contextlib.closing(gym.make(MUJOCO_ENV_ID, env_id=run.env_id)) as eval_env,
+        contextlib.closing(gym.make(MUJOCO_ENV_ID, **run.env_kwargs())) as env,
+        contextlib.closing(gym.make(MUJOCO_ENV_ID, **run.env_kwargs())) as eval_env,
     ):
 
         def stop(learner: Any, t: int) -> bool:
@@ -320,7 +357,7 @@ def sac_run(run: SACRunConfig, directory: Path | None = None) -> tuple[Any, Tran
         replay.save(data_path)
         from shiftrl._io import atomic_write_bytes
 
-        atomic_write_bytes(policy_path, policy_bytes(sac, env_id=MUJOCO_ENV_ID, env_kwargs={"env_id": run.env_id}))
+        atomic_write_bytes(policy_path, policy_bytes(sac, env_id=MUJOCO_ENV_ID, env_kwargs=run.env_kwargs()))
         atomic_write_text(meta_path, json.dumps({**to_dict(run), "sac": meta}, indent=2, sort_keys=True) + "\n")
         return load_policy(policy_path), replay, meta
 
@@ -340,11 +377,11 @@ def _build_source_data(cfg: SourceDataConfig, directory: Path) -> tuple[Transiti
     if cfg.kind == "medium-replay":
         data = replay
     else:
-        with contextlib.closing(gym.make(MUJOCO_ENV_ID, env_id=cfg.run.env_id)) as env:
+        with contextlib.closing(gym.make(MUJOCO_ENV_ID, **cfg.run.env_kwargs())) as env:
             data = collect(
                 env, policy.learner.as_policy(False, rngs[0]), cfg.n_transitions, rngs[1], info_keys=(FALL_KEY,)
             )
-    with contextlib.closing(gym.make(MUJOCO_ENV_ID, env_id=cfg.run.env_id)) as env:
+    with contextlib.closing(gym.make(MUJOCO_ENV_ID, **cfg.run.env_kwargs())) as env:
         references = {
             "sac_source": _reference(
                 env, cfg.run.env_id, policy.learner.as_policy(True, rngs[2]), cfg.reference_episodes, rngs[2]
@@ -388,7 +425,7 @@ def target_references(cfg: SourceDataConfig, shift: MuJoCoShift, directory: Path
         source_data(cfg, directory)  # the SAC policy exists after this
         policy = load_policy(policy_path)
         rngs = [np.random.default_rng(s) for s in np.random.SeedSequence([cfg.run.seed, 0xD4, 2]).spawn(2)]
-        kwargs = {"env_id": cfg.run.env_id, **shift.to_kwargs()}
+        kwargs = {**cfg.run.env_kwargs(), **shift.to_kwargs()}
         with contextlib.closing(gym.make(MUJOCO_ENV_ID, **kwargs)) as env:
             refs = {
                 "sac_target": _reference(
@@ -431,10 +468,17 @@ def _embedding(config: MuJoCoConfig) -> Any:
     return KBinsEmbedding(graph.n_bins, graph.bins_strategy, graph.bins_features, graph.random_state)
 
 
-def _episode_stats(data: TransitionDataset, env_id: str) -> dict[str, float]:
+def _episode_stats(data: TransitionDataset, config: MuJoCoConfig) -> dict[str, float]:
     """Mean return (raw and normalised), length and fall share over the complete episodes of ``data`` (a fall
     is an unhealthy termination)."""
-    return summarise_episodes(data, data.terminations, "fall_rate", functools.partial(d4rl_normalised, env_id))
+    return summarise_episodes(data, data.terminations, "fall_rate", config.normalised)
+
+
+def _renormalised(references: Mapping[str, Any], config: MuJoCoConfig) -> dict[str, Any]:
+    """The cached references (normalised by D4RL's scores) with ``normalised`` from the task's references."""
+    if config.task is None:
+        return dict(references)
+    return {k: {**v, "normalised": record_float(config.normalised(v["mean_return"]))} for k, v in references.items()}
 
 
 def _correction_diagnostics(result: Any, source: TransitionDataset) -> dict[str, float]:
@@ -473,7 +517,7 @@ def run_mujoco(
     total = config.transfer.iterations + 1
 
     def tick(row: dict[str, Any]) -> None:
-        row["eval_normalised"] = record_float(d4rl_normalised(config.env_id, row["eval_return"]))
+        row["eval_normalised"] = record_float(config.normalised(row["eval_return"]))
         if progress is not None:
             progress(int(row["iteration"]) + 1, total)
 
@@ -483,7 +527,7 @@ def run_mujoco(
             source, env, target, config.transfer, seed, embedding=_embedding(config), on_iteration=tick
         )
     record = result.record
-    record["final_normalised"] = record_float(d4rl_normalised(config.env_id, record["final_score"]))
+    record["final_normalised"] = record_float(config.normalised(record["final_score"]))
     record["falls"] = record["collisions"]
     hits = [row["graph_hit_rate"] for row in record["iterations"] if "graph_hit_rate" in row]
     if hits:
@@ -494,12 +538,12 @@ def run_mujoco(
         kept = [r["source_kept"] / max(r["source_total"], 1) for r in record["iterations"] if "source_kept" in r]
         record["source_kept_share"] = record_float(float(np.mean(kept)))
     _, _, rng_eval = _streams(seed)
-    with contextlib.closing(gym.make(MUJOCO_ENV_ID, env_id=config.env_id)) as src_env:
+    with contextlib.closing(gym.make(MUJOCO_ENV_ID, **src_cfg.run.env_kwargs())) as src_env:
         res = evaluate(
             src_env, result.learner.as_policy(True, rng_eval), config.source_eval_episodes, rng_eval, FALL_KEY
         )
     record["source_env_return"] = record_float(res.mean_return)
-    record["source_env_normalised"] = record_float(d4rl_normalised(config.env_id, res.mean_return))
+    record["source_env_normalised"] = record_float(config.normalised(res.mean_return))
     record["correction"] = _correction_diagnostics(result, source)
     record["source_data"] = {
         "id": config_id(src_cfg),
@@ -508,13 +552,17 @@ def run_mujoco(
         "sac_steps": meta["sac"]["steps"],
         "sac_reached_stop_return": meta["sac"]["reached"],
         "transitions": len(source),
-        "episodes": _episode_stats(source, config.env_id),
+        "episodes": _episode_stats(source, config),
     }
     record["n_initial_target"] = config.n_initial_target
-    record["initial_target"] = _episode_stats(target.subset(slice(0, config.n_initial_target)), config.env_id)
-    record["references"] = {**meta["references"], **target_references(src_cfg, config.shift)}
+    record["initial_target"] = _episode_stats(target.subset(slice(0, config.n_initial_target)), config)
+    record["references"] = _renormalised({**meta["references"], **target_references(src_cfg, config.shift)}, config)
     record["env_id"] = config.env_id
     record["shift"] = config.shift.label()
+    if config.task is not None:  # records without a task keep their keys
+        record["task"] = config.task
+    if config.task is not None or config.base_model != "gymnasium":
+        record["base_model"] = config.base_model
     if artifacts is not None:
         from shiftrl.policies import policy_bytes
 
