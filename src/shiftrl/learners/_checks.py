@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["check_common", "check_hidden", "check_range"]
+__all__ = ["check_common", "check_hidden", "check_options", "check_range"]
 
 
 def check_hidden(hidden_sizes: tuple[int, ...]) -> None:
@@ -40,3 +40,25 @@ def check_common(cfg: Any) -> None:
         raise ValueError(f"n_critics: expected an int >= 1, got {cfg.n_critics!r}")
     if not (cfg.log_std_min < cfg.log_std_max):
         raise ValueError(f"log_std_min: must be below log_std_max ({cfg.log_std_max}), got {cfg.log_std_min}")
+
+
+def _check_choice(name: str, value: Any, valid: tuple[str, ...]) -> None:
+    if value not in valid:
+        raise ValueError(f"{name}: expected one of {', '.join(repr(v) for v in valid)}, got {value!r}")
+
+
+def check_options(cfg: Any) -> None:
+    """Checks of the offline learners' optional improvements (AWAC and IQL: same names, same meanings)."""
+    if not isinstance(cfg.critic_layer_norm, bool):
+        raise ValueError(f"critic_layer_norm: expected true or false, got {cfg.critic_layer_norm!r}")
+    check_range("layer_norm_eps", cfg.layer_norm_eps, 0.0, float("inf"), True, True)
+    if cfg.actor_polyak is not None:
+        check_range("actor_polyak", cfg.actor_polyak, 0.0, 1.0, True, False)
+    _check_choice("observation_normalisation", cfg.observation_normalisation, ("none", "dataset"))
+    _check_choice("advantage_normalisation", cfg.advantage_normalisation, ("none", "std"))
+    _check_choice("actor_lr_schedule", cfg.actor_lr_schedule, ("constant", "cosine"))
+    steps = cfg.actor_lr_schedule_steps
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise ValueError(f"actor_lr_schedule_steps: expected an int >= 0, got {steps!r}")
+    if cfg.actor_lr_schedule == "cosine" and steps == 0:
+        raise ValueError("actor_lr_schedule_steps: expected the cosine's horizon in updates (> 0), got 0")

@@ -14,15 +14,16 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from shiftrl.learners._checks import check_common, check_range
+from shiftrl.learners._checks import check_common, check_options, check_range
 from shiftrl.learners.common import Batch, LearnerBase
 from shiftrl.learners.losses import (
+    AdvantageNormalisation,
     WeightNormalisation,
     advantage_weights,
     atanh_clipped,
@@ -30,6 +31,7 @@ from shiftrl.learners.losses import (
     clip_to_return_bounds,
     ensemble_mse,
     expected_value,
+    normalise_advantages,
     tanh_gaussian_log_prob,
     td_target,
     weighted_nll,
@@ -98,9 +100,49 @@ class AWACConfig:
     """Lower bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
     log_std_max: float = 2.0
     """Upper bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
+    critic_layer_norm: bool = False
+    """LayerNorm after every hidden linear layer of every critic (Linear → LayerNorm → ReLU, per-member
+    affine parameters), as in RLPD's and ReBRAC's critics. Why: it bounds the critic's features, which limits how
+    far Q can extrapolate beyond the data and damps the growth of the critic's values between iterations. Off:
+    today's critics, bit for bit."""
+    layer_norm_eps: float = 1e-5
+    """The LayerNorm's ε (> 0, finite), added to the variance before the square root (``torch.nn.LayerNorm``'s
+    default); used only with ``critic_layer_norm``."""
+    actor_polyak: float | None = None
+    """Polyak rate τ_π in (0, 1] of an averaged actor copy π̄ ← (1 − τ_π)·π̄ + τ_π·π after every update; π̄ then acts
+    (``act``, ``as_policy``: evaluation and collection) and is saved with the learner, while π keeps training.
+    Why: a weighted regression actor can jump between modes from one iteration to the next; the average
+    smooths those jumps. None: the trained actor acts (τ_π = 1 acts with a copy equal to it)."""
+    observation_normalisation: Literal["none", "dataset"] = "none"
+    """``"dataset"``: standardise observations and next observations (s − mean)/std inside the learner, for
+    training and acting (``act`` takes raw observations), with the per-feature mean and std of the observations
+    given to the *first* ``fit`` (std floored: :func:`~shiftrl.learners.losses.observation_statistics`), fixed
+    afterwards so that later fits on grown data do not shift the inputs under the trained networks; stored in
+    ``state_dict``. Why: features of very different scales (MuJoCo velocities against angles) share one first
+    layer. ``"none"``: raw observations, as before. Not with
+    ``tabular_inputs``: the one-hot lookup needs the raw one-hot rows (rejected, not silently ignored)."""
+    advantage_normalisation: AdvantageNormalisation = "none"
+    """``"std"``: divide each batch's advantages by their batch standard deviation (floored, detached:
+    :func:`~shiftrl.learners.losses.normalise_advantages`) before the temperature, so that λ is in units of
+    the batch's advantage spread instead of reward units and one value can serve benchmarks of different reward
+    scales. ``"none"``: advantages in reward units, as before."""
+    actor_lr_schedule: Literal["constant", "cosine"] = "constant"
+    """``"cosine"``: the actor's learning rate decays as actor_lr·½(1 + cos(π·min(t, T)/T)) over the learner's
+    update count t (which carries over between ``fit`` calls and is saved in ``state_dict``), T =
+    ``actor_lr_schedule_steps``, and stays 0 after T — IQL's reference implementation
+    (``optax.cosine_decay_schedule``). ``"constant"``: actor_lr throughout, as before."""
+    actor_lr_schedule_steps: int = 0
+    """Horizon T (updates) of the cosine actor learning-rate schedule; must be > 0 with ``"cosine"`` (it should be
+    the run's total number of updates, which the learner cannot know), ignored with ``"constant"``."""
 
     def __post_init__(self) -> None:
         check_common(self)
+        check_options(self)
+        if self.tabular_inputs and self.observation_normalisation == "dataset":
+            raise ValueError(
+                "observation_normalisation: 'dataset' standardises the one-hot rows that tabular_inputs=True looks "
+                "up by position; expected 'none' with tabular_inputs, got 'dataset'"
+            )
         check_range("lam", self.lam, 0.0, float("inf"), True, True)
         if self.weight_normalisation not in ("batch", "none"):
             raise ValueError(f"weight_normalisation: expected 'batch' or 'none', got {self.weight_normalisation!r}")
@@ -170,7 +212,8 @@ class AWACLearner(LearnerBase):
 
     def _weights(self, advantages: torch.Tensor) -> torch.Tensor:
         cfg = self.config
-        return advantage_weights(advantages, cfg.lam, cfg.weight_normalisation, cfg.max_weight)
+        scaled = normalise_advantages(advantages, cfg.advantage_normalisation)
+        return advantage_weights(scaled, cfg.lam, cfg.weight_normalisation, cfg.max_weight)
 
     def _losses_discrete(self, batch: Batch, metrics: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         assert isinstance(self.actor, CategoricalPolicy)
@@ -238,7 +281,7 @@ class AWACLearner(LearnerBase):
         return critic_losses.sum() + actor_loss, metrics
 
     def _act_tensor(self, obs: torch.Tensor, deterministic: bool, noise: np.random.Generator | None) -> torch.Tensor:
-        return self.actor.act(obs, deterministic, noise)
+        return self.acting_actor.act(obs, deterministic, noise)
 
     def q_values(self, observations: np.ndarray) -> np.ndarray:
         """min_e Q_e(s, ·) for a batch (discrete only): float32 ``(B, n_actions)`` — handy for inspection."""

@@ -16,7 +16,7 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, ClassVar, NamedTuple, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
@@ -25,6 +25,10 @@ from torch import nn
 
 from shiftrl._optim import LeanAdam
 from shiftrl.data import TransitionDataset
+from shiftrl.learners.losses import cosine_lr_factor, observation_statistics, standardise
+
+if TYPE_CHECKING:
+    from shiftrl.learners.networks import CategoricalPolicy, TanhGaussianPolicy
 
 __all__ = [
     "CRITIC_WEIGHT",
@@ -379,11 +383,19 @@ class LearnerBase(ABC):
         self._generator = torch.Generator().manual_seed(self.seed)
         self._step = 0
         self._networks: dict[str, nn.Module] = {}
+        # Observation standardisation (``observation_normalisation="dataset"``): fixed by the first ``fit``.
+        self._obs_mean: torch.Tensor | None = None
+        self._obs_std: torch.Tensor | None = None
         with seeded_init(self.seed):
             self._build()
         self._optimizer = self._make_optimizer()
         self._adam = LeanAdam(self._optimizer)
         self._online_params, self._target_params = self._polyak_pairs()
+        self._actor_params: list[torch.Tensor] = []
+        self._actor_avg_params: list[torch.Tensor] = []
+        if "actor_polyak" in self._networks:
+            self._actor_params = list(self.actor.parameters())
+            self._actor_avg_params = list(self._networks["actor_polyak"].parameters())
 
     # ----------------------------------------------------------------- to implement
     @abstractmethod
@@ -409,11 +421,31 @@ class LearnerBase(ABC):
                 self.obs_dim, spec.act_dim, cfg.hidden_sizes, cfg.log_std_min, cfg.log_std_max
             )
             critic_in, critic_out = self.obs_dim + spec.act_dim, 1
-        self.critic = EnsembleMLP(cfg.n_critics, critic_in, cfg.hidden_sizes, critic_out)
-        self.critic_target = EnsembleMLP(cfg.n_critics, critic_in, cfg.hidden_sizes, critic_out)
+        eps = self._layer_norm_eps()
+        self.critic = EnsembleMLP(cfg.n_critics, critic_in, cfg.hidden_sizes, critic_out, eps)
+        self.critic_target = EnsembleMLP(cfg.n_critics, critic_in, cfg.hidden_sizes, critic_out, eps)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self._networks.update({"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target})
+        if self._actor_polyak() is not None:
+            # A copy, not a new draw: the seeded initialisation of everything built after it stays the same.
+            self.actor_polyak: CategoricalPolicy | TanhGaussianPolicy = copy.deepcopy(self.actor).requires_grad_(False)
+            self._networks["actor_polyak"] = self.actor_polyak
+
+    def _layer_norm_eps(self) -> float | None:
+        """The critics' (and IQL's value network's) LayerNorm epsilon, or None without ``critic_layer_norm``."""
+        return float(self.config.layer_norm_eps) if getattr(self.config, "critic_layer_norm", False) else None
+
+    def _actor_polyak(self) -> float | None:
+        """Polyak rate of the acting actor copy (``actor_polyak``), or None: the trained actor acts."""
+        rate = getattr(self.config, "actor_polyak", None)
+        return None if rate is None else float(rate)
+
+    @property
+    def acting_actor(self) -> CategoricalPolicy | TanhGaussianPolicy:
+        """The actor behind :meth:`act`, :meth:`as_policy` and the policy's probabilities/densities: the
+        Polyak-averaged copy when ``actor_polyak`` is set, else the trained actor itself."""
+        return self.actor_polyak if "actor_polyak" in self._networks else self.actor
 
     @abstractmethod
     def _param_groups(self) -> list[dict[str, Any]]:
@@ -457,6 +489,12 @@ class LearnerBase(ABC):
         """:meth:`update`; with ``metrics=False`` (``fit``, outside its metrics window) the diagnostics are neither
         computed nor returned and the finiteness check reads the summed loss only; the gradient step is the same.
         """
+        if self._obs_mean is not None:
+            batch = self._standardised(batch)
+        if getattr(self.config, "actor_lr_schedule", "constant") == "cosine":
+            # Group 0 is the actor in every learner; LeanAdam reads the group's lr at each step.
+            factor = cosine_lr_factor(self._step, int(self.config.actor_lr_schedule_steps))
+            self._optimizer.param_groups[0]["lr"] = float(self.config.actor_lr) * factor
         total, named = self._losses(batch, metrics)
         if metrics:
             values = self._checked_values(named)  # the one sync per update
@@ -473,6 +511,9 @@ class LearnerBase(ABC):
         if self._online_params:
             with torch.no_grad():
                 torch._foreach_lerp_(self._target_params, self._online_params, self._tau())
+        if self._actor_params:
+            with torch.no_grad():
+                torch._foreach_lerp_(self._actor_avg_params, self._actor_params, float(self.config.actor_polyak))
         self._step += 1
         return values
 
@@ -488,6 +529,21 @@ class LearnerBase(ABC):
                     f"observations, or lower the learning rates)"
                 )
         return values
+
+    def _standardised(self, batch: Batch) -> Batch:
+        """``batch`` with observations and next observations standardised by the fixed dataset statistics."""
+        assert self._obs_mean is not None and self._obs_std is not None
+        return batch._replace(
+            observations=standardise(batch.observations, self._obs_mean, self._obs_std),
+            next_observations=standardise(batch.next_observations, self._obs_mean, self._obs_std),
+        )
+
+    def _fix_observation_statistics(self, data: TensorData) -> None:
+        """On the first ``fit`` with ``observation_normalisation="dataset"``: the statistics of its observations.
+
+        Fixed afterwards: later fits on grown data would otherwise shift the inputs under the trained networks."""
+        if self._obs_mean is None and getattr(self.config, "observation_normalisation", "none") == "dataset":
+            self._obs_mean, self._obs_std = observation_statistics(data.observations[: len(data)])
 
     def _tau(self) -> float:
         return float(self.config.tau)
@@ -546,6 +602,7 @@ class LearnerBase(ABC):
             if isinstance(dataset, TensorData)
             else TensorData.from_dataset(dataset, one_hot_index=self._uses_tabular_inputs())
         )
+        self._fix_observation_statistics(data)
         batch_size = int(self.config.batch_size)
         window: deque[dict[str, float]] = deque(maxlen=METRICS_WINDOW)
         bar = None
@@ -586,7 +643,10 @@ class LearnerBase(ABC):
         if not np.isfinite(arr).all():
             row = int(np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(1))[0])
             raise ValueError(f"{type(self).__name__}.act: observation {row} contains NaN/inf")
-        return torch.from_numpy(arr)
+        tensor = torch.from_numpy(arr)
+        if self._obs_mean is not None and self._obs_std is not None:  # the networks see standardised inputs
+            return standardise(tensor, self._obs_mean, self._obs_std)
+        return tensor
 
     def act(
         self, observations: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None
@@ -594,7 +654,9 @@ class LearnerBase(ABC):
         """Actions for a batch ``(B, *obs_shape)``: int64 ``(B,)`` (discrete) or float32 ``(B, act_dim)``.
 
         ``deterministic`` picks the policy's mode (argmax / tanh of the mean); otherwise actions are sampled with
-        noise drawn from ``rng`` (required then, so that rollouts are reproducible).
+        noise drawn from ``rng`` (required then, so that rollouts are reproducible). ``observations`` are raw
+        (the learner standardises them itself under ``observation_normalisation``); the acting actor is
+        :attr:`acting_actor`.
         """
         if not deterministic and not isinstance(rng, np.random.Generator):
             raise ValueError(f"{type(self).__name__}.act: deterministic=False needs an np.random.Generator rng")
@@ -617,11 +679,12 @@ class LearnerBase(ABC):
         """
         from shiftrl.learners.networks import CategoricalPolicy, softmax_policy
 
-        if not self.spec.discrete or not isinstance(self.actor, CategoricalPolicy):
+        actor = self.acting_actor
+        if not self.spec.discrete or not isinstance(actor, CategoricalPolicy):
             raise ValueError(f"{type(self).__name__}.action_probabilities: only defined for discrete actions")
         obs = self._obs_tensor(observations)
         with torch.no_grad():
-            probs, _ = softmax_policy(self.actor(obs))
+            probs, _ = softmax_policy(actor(obs))
         out: np.ndarray = probs.double().numpy()
         return out
 
@@ -635,12 +698,13 @@ class LearnerBase(ABC):
         from shiftrl.learners.losses import atanh_clipped, tanh_gaussian_log_prob
         from shiftrl.learners.networks import TanhGaussianPolicy
 
-        if self.spec.discrete or not isinstance(self.actor, TanhGaussianPolicy):
+        actor = self.acting_actor
+        if self.spec.discrete or not isinstance(actor, TanhGaussianPolicy):
             raise ValueError(f"{type(self).__name__}.action_log_density: only defined for continuous actions")
         obs = self._obs_tensor(observations)
         act = torch.as_tensor(np.asarray(actions, dtype=np.float32)).reshape(len(obs), self.spec.act_dim)
         with torch.no_grad():
-            mean, log_std = self.actor(obs.flatten(1))
+            mean, log_std = actor(obs.flatten(1))
             log_prob = tanh_gaussian_log_prob(mean, log_std, atanh_clipped(self._to_unit_actions(act)))
         return np.asarray(log_prob.numpy(), dtype=np.float64)
 
@@ -661,7 +725,7 @@ class LearnerBase(ABC):
     # ----------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
         """A deep copy of weights (incl. targets), optimiser state, update count and the noise generator."""
-        return {
+        state: dict[str, Any] = {
             "algorithm": self.algorithm,
             "obs_shape": list(self.obs_shape),
             "discrete": self.spec.discrete,
@@ -671,6 +735,9 @@ class LearnerBase(ABC):
             "step": self._step,
             "generator": self._generator.get_state().clone(),
         }
+        if self._obs_mean is not None and self._obs_std is not None:  # absent otherwise: older files stay the same
+            state["observation_statistics"] = {"mean": self._obs_mean.clone(), "std": self._obs_std.clone()}
+        return state
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Restore :meth:`state_dict`; a checkpoint of another algorithm or shape raises ``ValueError``."""
@@ -702,3 +769,6 @@ class LearnerBase(ABC):
         self._adam.invalidate()
         self._step = int(state["step"])
         self._generator.set_state(state["generator"])
+        stats = state.get("observation_statistics")  # checkpoints before observation_normalisation have none
+        self._obs_mean = None if stats is None else stats["mean"].clone()
+        self._obs_std = None if stats is None else stats["std"].clone()

@@ -11,20 +11,22 @@ the current policy):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from shiftrl.learners._checks import check_common, check_range
+from shiftrl.learners._checks import check_common, check_options, check_range
 from shiftrl.learners.common import Batch, LearnerBase
 from shiftrl.learners.losses import (
+    AdvantageNormalisation,
     advantage_weights,
     atanh_clipped,
     categorical_entropy,
     ensemble_mse,
     expectile_loss,
+    normalise_advantages,
     tanh_gaussian_log_prob,
     td_target,
     weighted_nll,
@@ -69,9 +71,43 @@ class IQLConfig:
     """Lower bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
     log_std_max: float = 2.0
     """Upper bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
+    critic_layer_norm: bool = False
+    """LayerNorm after every hidden linear layer of every critic and of the value network V (Linear → LayerNorm → ReLU, per-member
+    affine parameters), as in RLPD's and ReBRAC's critics. Why: it bounds the critic's features, which limits how
+    far Q can extrapolate beyond the data and damps the growth of the critic's values between iterations. Off:
+    today's critics, bit for bit."""
+    layer_norm_eps: float = 1e-5
+    """The LayerNorm's ε (> 0, finite), added to the variance before the square root (``torch.nn.LayerNorm``'s
+    default); used only with ``critic_layer_norm``."""
+    actor_polyak: float | None = None
+    """Polyak rate τ_π in (0, 1] of an averaged actor copy π̄ ← (1 − τ_π)·π̄ + τ_π·π after every update; π̄ then acts
+    (``act``, ``as_policy``: evaluation and collection) and is saved with the learner, while π keeps training.
+    Why: a weighted regression actor can jump between modes from one iteration to the next; the average
+    smooths those jumps. None: the trained actor acts (τ_π = 1 acts with a copy equal to it)."""
+    observation_normalisation: Literal["none", "dataset"] = "none"
+    """``"dataset"``: standardise observations and next observations (s − mean)/std inside the learner, for
+    training and acting (``act`` takes raw observations), with the per-feature mean and std of the observations
+    given to the *first* ``fit`` (std floored: :func:`~shiftrl.learners.losses.observation_statistics`), fixed
+    afterwards so that later fits on grown data do not shift the inputs under the trained networks; stored in
+    ``state_dict``. Why: features of very different scales (MuJoCo velocities against angles) share one first
+    layer. ``"none"``: raw observations, as before."""
+    advantage_normalisation: AdvantageNormalisation = "none"
+    """``"std"``: divide each batch's advantages by their batch standard deviation (floored, detached:
+    :func:`~shiftrl.learners.losses.normalise_advantages`) before the temperature, so that 1/β is in units of
+    the batch's advantage spread instead of reward units and one value can serve benchmarks of different reward
+    scales. ``"none"``: advantages in reward units, as before."""
+    actor_lr_schedule: Literal["constant", "cosine"] = "constant"
+    """``"cosine"``: the actor's learning rate decays as actor_lr·½(1 + cos(π·min(t, T)/T)) over the learner's
+    update count t (which carries over between ``fit`` calls and is saved in ``state_dict``), T =
+    ``actor_lr_schedule_steps``, and stays 0 after T — IQL's reference implementation
+    (``optax.cosine_decay_schedule``). ``"constant"``: actor_lr throughout, as before."""
+    actor_lr_schedule_steps: int = 0
+    """Horizon T (updates) of the cosine actor learning-rate schedule; must be > 0 with ``"cosine"`` (it should be
+    the run's total number of updates, which the learner cannot know), ignored with ``"constant"``."""
 
     def __post_init__(self) -> None:
         check_common(self)
+        check_options(self)
         check_range("expectile", self.expectile, 0.0, 1.0, True, True)
         check_range("beta", self.beta, 0.0, float("inf"), True, True)
         check_range("max_weight", self.max_weight, 0.0, float("inf"), True, True)
@@ -98,7 +134,7 @@ class IQLLearner(LearnerBase):
 
     def _build(self) -> None:
         self._build_actor_critics()
-        self.value = MLP(self.obs_dim, self.config.hidden_sizes, 1)
+        self.value = MLP(self.obs_dim, self.config.hidden_sizes, 1, self._layer_norm_eps())
         self._networks["value"] = self.value
 
     def _param_groups(self) -> list[dict[str, Any]]:
@@ -136,7 +172,8 @@ class IQLLearner(LearnerBase):
         v = self.value(batch.observations).squeeze(1)
         value_loss = expectile_loss(q_target - v, cfg.expectile)
         # exp(β·A) = exp(A/λ) with λ = 1/β; "none": IQL uses the raw, capped exponential.
-        weights = advantage_weights(q_target - v.detach(), 1.0 / cfg.beta, "none", cfg.max_weight)
+        adv = normalise_advantages(q_target - v.detach(), cfg.advantage_normalisation)
+        weights = advantage_weights(adv, 1.0 / cfg.beta, "none", cfg.max_weight)
 
         metrics: dict[str, torch.Tensor]
         if self.spec.discrete:
@@ -161,4 +198,4 @@ class IQLLearner(LearnerBase):
         return critic_losses.sum() + value_loss + actor_loss, metrics
 
     def _act_tensor(self, obs: torch.Tensor, deterministic: bool, noise: np.random.Generator | None) -> torch.Tensor:
-        return self.actor.act(obs, deterministic, noise)
+        return self.acting_actor.act(obs, deterministic, noise)

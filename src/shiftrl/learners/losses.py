@@ -15,16 +15,22 @@ import torch
 from torch.nn import functional as F
 
 __all__ = [
+    "ADVANTAGE_STD_FLOOR",
+    "AdvantageNormalisation",
     "WeightNormalisation",
     "advantage_weights",
     "atanh_clipped",
     "categorical_entropy",
     "clip_to_return_bounds",
+    "cosine_lr_factor",
     "ensemble_mse",
     "expected_value",
     "expectile_loss",
+    "normalise_advantages",
+    "observation_statistics",
     "sac_discrete_actor_loss",
     "soft_expected_value",
+    "standardise",
     "tanh_gaussian_log_prob",
     "tanh_gaussian_sample",
     "td_target",
@@ -34,6 +40,12 @@ __all__ = [
 
 WeightNormalisation = Literal["batch", "none"]
 """How advantage weights are normalised: ``"batch"`` (B·softmax over the batch) or ``"none"`` (raw exp)."""
+
+AdvantageNormalisation = Literal["none", "std"]
+"""How advantages are scaled before the temperature: ``"none"`` (reward units) or ``"std"`` (batch spread)."""
+
+ADVANTAGE_STD_FLOOR = 1e-6
+"""Smallest batch standard deviation :func:`normalise_advantages` divides by (a batch of equal advantages has 0)."""
 
 _LOG2 = math.log(2.0)
 
@@ -108,6 +120,65 @@ def advantage_weights(
     if max_weight is not None:
         weights = weights.clamp(max=max_weight)
     return weights
+
+
+def normalise_advantages(
+    advantages: torch.Tensor, normalisation: AdvantageNormalisation, floor: float = ADVANTAGE_STD_FLOOR
+) -> torch.Tensor:
+    """Scale-free advantages A / max(std_B(A), floor) (``"std"``) or A unchanged (``"none"``): ``(B,) -> (B,)``.
+
+    ``"std"`` divides by the batch's population standard deviation (no centring: an advantage of 0 keeps weight
+    exp(0) = 1 under IQL's raw exponential, and AWAC's batch softmax is shift-invariant anyway), so that the
+    temperature that follows is in units of the batch's advantage spread instead of reward units. The floor keeps a
+    batch of (nearly) equal advantages — e.g. a discrete policy that already puts all its mass on the data actions —
+    from dividing by 0. The standard deviation is detached: the advantages are regression weights, and no gradient
+    may flow through their scale into the critic.
+    """
+    if normalisation == "none":
+        return advantages
+    if normalisation == "std":
+        spread = advantages.detach().std(dim=0, correction=0).clamp(min=floor)
+        return advantages / spread
+    raise ValueError(f"normalise_advantages: normalisation must be 'none' or 'std', got {normalisation!r}")
+
+
+def cosine_lr_factor(step: int, horizon: int) -> float:
+    """Cosine learning-rate decay factor ½·(1 + cos(π·min(step, horizon)/horizon)), in [0, 1].
+
+    IQL's reference implementation decays the actor's learning rate this way (``optax.cosine_decay_schedule``
+    with α = 0): update ``step`` (0-based) uses lr·factor, so the first update has the full rate, update
+    ``horizon`` and every later one rate 0 (the clamp of the reference: the actor then stays where it is).
+    """
+    if horizon <= 0:
+        raise ValueError(f"cosine_lr_factor: horizon must be positive, got {horizon}")
+    if step < 0:
+        raise ValueError(f"cosine_lr_factor: step must be >= 0, got {step}")
+    return 0.5 * (1.0 + math.cos(math.pi * min(step, horizon) / horizon))
+
+
+def observation_statistics(
+    observations: torch.Tensor, relative_floor: float = 1e-3, absolute_floor: float = 1e-6
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-feature mean and floored standard deviation of ``(N, *obs_shape)`` observations: two ``obs_shape``.
+
+    std_j = max(σ_j, relative_floor·max_k σ_k, absolute_floor), σ the population standard deviation (computed in
+    float64, returned as float32). Why a floor: a feature that is constant in the data (a flag, a padded slot, a
+    fixed body parameter) has σ = 0, and one that barely varies would turn a small change at acting time — exactly
+    what a dynamics shift produces — into a huge network input; the relative floor bounds how much more any
+    feature is amplified than the widest one, the absolute floor covers data where every feature is constant.
+    """
+    if observations.shape[0] == 0:
+        raise ValueError("observation_statistics: no observations")
+    flat = observations.double()
+    mean = flat.mean(dim=0)
+    std = flat.std(dim=0, correction=0)
+    floor = max(relative_floor * float(std.max()), absolute_floor)
+    return mean.float(), std.clamp(min=floor).float()
+
+
+def standardise(observations: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """(s − mean) / std, broadcast over the batch: ``(B, *obs_shape), obs_shape, obs_shape -> (B, *obs_shape)``."""
+    return (observations - mean) / std
 
 
 def weighted_nll(log_probs: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:

@@ -30,6 +30,7 @@ from torch.nn import functional as F
 __all__ = [
     "MLP",
     "CategoricalPolicy",
+    "EnsembleLayerNorm",
     "EnsembleLinear",
     "EnsembleMLP",
     "TabularIndex",
@@ -72,22 +73,33 @@ def one_hot_index(observations: np.ndarray) -> np.ndarray | None:
     return out
 
 
-def _mlp_layers(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn.Sequential:
+def _mlp_layers(
+    in_dim: int, hidden_sizes: Sequence[int], out_dim: int, layer_norm_eps: float | None = None
+) -> nn.Sequential:
+    """Linear → [LayerNorm] → ReLU per hidden layer, then a linear output (LayerNorm when an eps is given)."""
     layers: list[nn.Module] = []
     d = in_dim
     for h in hidden_sizes:
-        layers += [nn.Linear(d, h), nn.ReLU(inplace=True)]  # in place: linear backward never needs its output
+        layers.append(nn.Linear(d, h))
+        if layer_norm_eps is not None:  # ones/zeros init: draws nothing, so the Linear weights stay the same
+            layers.append(nn.LayerNorm(h, eps=layer_norm_eps))
+        layers.append(nn.ReLU(inplace=True))  # in place: linear and layer-norm backward never need its output
         d = h
     layers.append(nn.Linear(d, out_dim))
     return nn.Sequential(*layers)
 
 
 class MLP(nn.Module):
-    """ReLU MLP on flattened inputs: ``(B, *in_shape) -> (B, out_dim)``."""
+    """ReLU MLP on flattened inputs: ``(B, *in_shape) -> (B, out_dim)``.
 
-    def __init__(self, in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> None:
+    ``layer_norm_eps`` (None: none) puts a LayerNorm with that epsilon after every hidden linear layer.
+    """
+
+    def __init__(
+        self, in_dim: int, hidden_sizes: Sequence[int], out_dim: int, layer_norm_eps: float | None = None
+    ) -> None:
         super().__init__()
-        self.net = _mlp_layers(in_dim, hidden_sizes, out_dim)
+        self.net = _mlp_layers(in_dim, hidden_sizes, out_dim, layer_norm_eps)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out: torch.Tensor = self.net(x.flatten(1))
@@ -115,18 +127,51 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(bias, x, weight)
 
 
+class EnsembleLayerNorm(nn.Module):
+    """``E`` independent LayerNorms: each row of each member normalised over its features, then that member's
+    affine map: ``(E, B, F) -> (E, B, F)``, weight ``(E, 1, F)`` (init 1) and bias ``(E, 1, F)`` (init 0).
+
+    One ``layer_norm`` without affine over the stacked members and one ``addcmul`` — no loop over members
+    (``nn.LayerNorm``'s own affine has one weight for all members).
+    """
+
+    def __init__(self, n_members: int, features: int, eps: float) -> None:
+        super().__init__()
+        self.features = features
+        self.eps = float(eps)
+        self.weight = nn.Parameter(torch.ones(n_members, 1, features))
+        self.bias = nn.Parameter(torch.zeros(n_members, 1, features))
+
+    def forward(self, x: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
+        weight, bias = (self.weight.detach(), self.bias.detach()) if detach_params else (self.weight, self.bias)
+        return torch.addcmul(bias, F.layer_norm(x, (self.features,), eps=self.eps), weight)
+
+
 class EnsembleMLP(nn.Module):
     """``E`` ReLU MLPs sharing one input: ``(B, *in_shape) -> (E, B, out_dim)``.
 
     ``detach_params=True`` evaluates the members with their weights cut from autograd: gradients then reach the
     *input* only (the SAC actor differentiates Q through its action without touching the critic's weights).
+    ``layer_norm_eps`` (None: none) puts a per-member :class:`EnsembleLayerNorm` after every hidden layer
+    (Linear → LayerNorm → ReLU, as RLPD's and ReBRAC's critics); its parameters live in ``norms``, so the
+    state-dict keys of a network without it are unchanged.
     """
 
-    def __init__(self, n_members: int, in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> None:
+    def __init__(
+        self,
+        n_members: int,
+        in_dim: int,
+        hidden_sizes: Sequence[int],
+        out_dim: int,
+        layer_norm_eps: float | None = None,
+    ) -> None:
         super().__init__()
         self.n_members = n_members
         dims = [in_dim, *hidden_sizes, out_dim]
         self.layers = nn.ModuleList(EnsembleLinear(n_members, a, b) for a, b in itertools.pairwise(dims))
+        self.norms = nn.ModuleList(
+            [] if layer_norm_eps is None else [EnsembleLayerNorm(n_members, h, layer_norm_eps) for h in hidden_sizes]
+        )
 
     def forward(
         self, x: torch.Tensor, detach_params: bool = False, tabular: TabularIndex | None = None
@@ -137,19 +182,26 @@ class EnsembleMLP(nn.Module):
         flat = x.flatten(1)
         h = flat.unsqueeze(0).expand(self.n_members, *flat.shape)  # (E, B, in), no copy
         last = len(self.layers) - 1
+        norms = list(self.norms)
         for i, layer in enumerate(self.layers):
             h = layer(h, detach_params)
             if i < last:
-                h = torch.relu_(h)  # in place is safe: baddbmm's backward needs its inputs, not its output
+                if norms:
+                    h = norms[i](h, detach_params)
+                h = torch.relu_(h)  # in place is safe: baddbmm's (and addcmul's) backward needs inputs, not output
         return h
 
     def _forward_tabular(self, tabular: TabularIndex, detach_params: bool) -> torch.Tensor:
         # The dense loop's ops on the U distinct states, called directly (module calls cost more than these
         # (U, 64) products on a CPU); the first layer is a lookup: a one-hot row times W is W's row.
+        # LayerNorm acts on each row alone, so it commutes with evaluating distinct states only.
         h = torch.empty(0)
+        norms = list(self.norms)
         for i, layer in enumerate(self.layers):
             assert isinstance(layer, EnsembleLinear)
             weight, bias = layer.params(detach_params)
+            if i > 0 and norms:
+                h = norms[i - 1](h, detach_params)
             h = weight.index_select(1, tabular.rows) + bias if i == 0 else torch.baddbmm(bias, torch.relu_(h), weight)
         return h.index_select(1, tabular.inverse)  # (E, U, out) -> (E, B, out)
 
