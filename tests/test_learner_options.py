@@ -171,8 +171,9 @@ def test_observation_statistics_hand_computed() -> None:
         ("observation_normalisation", "batch", r"^observation_normalisation: expected one of 'none', 'dataset', "),
         ("advantage_normalisation", "mean_abs", r"^advantage_normalisation: expected one of 'none', 'std', got "),
         ("actor_lr_schedule", "linear", r"^actor_lr_schedule: expected one of 'constant', 'cosine', got 'linear'$"),
-        ("actor_lr_schedule_steps", -5, r"^actor_lr_schedule_steps: expected an int >= 0, got -5$"),
-        ("actor_lr_schedule_steps", 2.5, r"^actor_lr_schedule_steps: expected an int >= 0, got 2.5$"),
+        ("actor_lr_schedule_steps", -5, r"^actor_lr_schedule_steps: expected a positive int .*, got -5$"),
+        ("actor_lr_schedule_steps", 0, r"^actor_lr_schedule_steps: expected a positive int .*, got 0$"),
+        ("actor_lr_schedule_steps", 2.5, r"^actor_lr_schedule_steps: expected a positive int .*, got 2.5$"),
     ],
 )
 def test_bad_options_are_one_line_errors(cls: type, field: str, value: object, match: str) -> None:
@@ -182,11 +183,9 @@ def test_bad_options_are_one_line_errors(cls: type, field: str, value: object, m
 
 
 @pytest.mark.parametrize("cls", [AWACConfig, IQLConfig])
-def test_cosine_needs_a_horizon(cls: type) -> None:
-    with pytest.raises(ValueError, match=r"^actor_lr_schedule_steps: expected the cosine's horizon .*got 0$"):
-        cls(actor_lr_schedule="cosine")
+def test_cosine_horizon_defaults_to_the_reference(cls: type) -> None:
+    assert cls().actor_lr_schedule_steps == 1_000_000  # IQL's reference: 10^6 steps
     cls(actor_lr_schedule="cosine", actor_lr_schedule_steps=10)
-    cls(actor_lr_schedule_steps=10)  # ignored by the constant schedule
     cls(actor_polyak=1.0)
 
 
@@ -551,7 +550,10 @@ def test_a_policy_file_from_before_the_options_still_loads(tmp_path: Path) -> No
             "transfer.awac.observation_normalisation=batch",
             "'transfer.awac.observation_normalisation': expected Literal['none', 'dataset'], got str 'batch'",
         ),
-        ("transfer.iql.actor_lr_schedule=cosine", "transfer.iql: actor_lr_schedule_steps: expected the cosine's"),
+        (
+            "transfer.iql.actor_lr_schedule_steps=0",
+            "transfer.iql: actor_lr_schedule_steps: expected a positive int (the cosine's horizon), got 0",
+        ),
     ],
 )
 def test_cli_rejects_bad_learner_options_before_any_run(tmp_path: Path, override: str, message: str) -> None:

@@ -58,7 +58,5 @@ def check_options(cfg: Any) -> None:
     _check_choice("advantage_normalisation", cfg.advantage_normalisation, ("none", "std"))
     _check_choice("actor_lr_schedule", cfg.actor_lr_schedule, ("constant", "cosine"))
     steps = cfg.actor_lr_schedule_steps
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
-        raise ValueError(f"actor_lr_schedule_steps: expected an int >= 0, got {steps!r}")
-    if cfg.actor_lr_schedule == "cosine" and steps == 0:
-        raise ValueError("actor_lr_schedule_steps: expected the cosine's horizon in updates (> 0), got 0")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
+        raise ValueError(f"actor_lr_schedule_steps: expected a positive int (the cosine's horizon), got {steps!r}")

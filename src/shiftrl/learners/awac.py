@@ -131,9 +131,10 @@ class AWACConfig:
     update count t (which carries over between ``fit`` calls and is saved in ``state_dict``), T =
     ``actor_lr_schedule_steps``, and stays 0 after T — IQL's reference implementation
     (``optax.cosine_decay_schedule``). ``"constant"``: actor_lr throughout, as before."""
-    actor_lr_schedule_steps: int = 0
-    """Horizon T (updates) of the cosine actor learning-rate schedule; must be > 0 with ``"cosine"`` (it should be
-    the run's total number of updates, which the learner cannot know), ignored with ``"constant"``."""
+    actor_lr_schedule_steps: int = 1_000_000
+    """Horizon T (updates, > 0) of the cosine actor learning-rate schedule; ignored with ``"constant"``. The
+    default is the reference's (its 10⁶ training steps); set it to the run's total number of updates, which the
+    learner cannot know. A positive default, not "unset", so that ``--set`` overrides work in either order."""
 
     def __post_init__(self) -> None:
         check_common(self)
