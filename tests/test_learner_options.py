@@ -391,7 +391,7 @@ def test_act_on_raw_observations_is_the_network_on_standardised_ones(algo: str, 
     obs = np.array(first.observations[:25])
     assert np.array_equal(learner.act(obs), build(algo, kind).act(obs))  # before any fit: unchanged inputs
     learner.fit(first, 20, np.random.default_rng(0))
-    mean, std = observation_statistics(torch.from_numpy(first.observations))
+    mean, std = observation_statistics(torch.from_numpy(np.array(first.observations)))
     assert torch.equal(learner._obs_mean, mean) and torch.equal(learner._obs_std, std)
     scaled = standardise(torch.from_numpy(obs), mean, std)
     with torch.no_grad():

@@ -102,9 +102,9 @@ class AWACConfig:
     """Upper bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
     critic_layer_norm: bool = False
     """LayerNorm after every hidden linear layer of every critic (Linear → LayerNorm → ReLU, per-member
-    affine parameters), as in RLPD's and ReBRAC's critics. Why: it bounds the critic's features, which limits how
-    far Q can extrapolate beyond the data and damps the growth of the critic's values between iterations. Off:
-    today's critics, bit for bit."""
+    affine parameters), as in RLPD's and ReBRAC's critics. Why (their argument): normalised features bound how far
+    Q can extrapolate beyond the data, which is meant to stop the critic's values from growing between iterations.
+    Off: today's critics, bit for bit."""
     layer_norm_eps: float = 1e-5
     """The LayerNorm's ε (> 0, finite), added to the variance before the square root (``torch.nn.LayerNorm``'s
     default); used only with ``critic_layer_norm``."""
