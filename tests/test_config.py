@@ -334,3 +334,31 @@ def test_config_id_equal_for_equal_content_and_changes_with_any_field() -> None:
     ids = {config_id(v) for v in variants}
     assert len(ids) == len(variants)
     assert config_id(base) not in ids
+
+
+def test_added_field_hashes_and_reads_against_its_legacy_value() -> None:
+    """An added field is written and hashed only where it differs from what old configs implicitly had, and a
+    missing key reads as that legacy value even after the default changed (so old records read as they ran)."""
+    import dataclasses
+
+    from shiftrl.config import added_field, config_id, from_dict, to_dict
+
+    @dataclasses.dataclass(frozen=True)
+    class Old:
+        a: int = 1
+
+    @dataclasses.dataclass(frozen=True)
+    class Added:
+        a: int = 1
+        b: str = added_field("none")
+
+    @dataclasses.dataclass(frozen=True)
+    class Changed:
+        a: int = 1
+        b: str = added_field("std", legacy="none")
+
+    assert to_dict(Added()) == {"a": 1} and config_id(Added()) == config_id(Old())
+    assert to_dict(Changed()) == {"a": 1, "b": "std"} and config_id(Changed()) != config_id(Old())
+    assert config_id(Changed(b="none")) == config_id(Old())
+    assert from_dict(Changed, {"a": 1}) == Changed(b="none")
+    assert from_dict(Changed, to_dict(Changed())) == Changed()

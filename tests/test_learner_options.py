@@ -527,8 +527,9 @@ def test_a_policy_file_from_before_the_options_still_loads(tmp_path: Path) -> No
         "actor_lr_schedule",
         "actor_lr_schedule_steps",
     }
-    for key in new:
-        del header["config"][key]
+    # At their legacy values the added fields are not written (shiftrl.config.added_field), so this header is
+    # exactly an old file's: loading it reads every missing key as the legacy value.
+    assert not new & set(header["config"])
     payload["header"] = json.dumps(header, sort_keys=True)
     old = tmp_path / "old.policy.pt"
     torch.save(payload, old)

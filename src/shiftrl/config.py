@@ -47,6 +47,7 @@ from typing import Any, TypeVar
 __all__ = [
     "ADDED_FIELD",
     "FieldInfo",
+    "added_field",
     "apply_overrides",
     "canonical_json",
     "config_id",
@@ -70,6 +71,19 @@ ADDED_FIELD: typing.Mapping[str, Any] = types.MappingProxyType({"written_if_set"
 :func:`to_dict` writes it, and :func:`config_id` hashes it, only when it differs from its default, so every config
 saved before the field existed keeps its content id (its run ids and cache keys); :func:`from_dict` reads a missing
 key as the default, so the round trip holds."""
+
+
+def added_field(default: Any, *, legacy: Any = _MISSING) -> Any:
+    """A dataclass field added after records of its config exist, whose default may change later.
+
+    ``legacy`` is the value every config saved before the field existed implicitly had (default: ``default``).
+    :func:`to_dict` writes the field, and :func:`config_id` hashes it, only when its value differs from ``legacy``;
+    :func:`from_dict` reads a missing key as ``legacy``. Why not compare with the current default, as
+    :data:`ADDED_FIELD` does: once the default changes, old records must still read as what they ran, and new
+    runs at the new default must get new run ids.
+    """
+    legacy_value = default if legacy is _MISSING else legacy
+    return dataclasses.field(default=default, metadata={"written_if_set": True, "legacy": legacy_value})
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -160,6 +174,11 @@ def _type_name(tp: Any) -> str:
     if isinstance(tp, type):
         return tp.__name__
     return str(tp)
+
+
+def _legacy_of(f: dataclasses.Field[Any]) -> Any:
+    """The value a config saved before an added field existed had for it (:func:`added_field`)."""
+    return f.metadata["legacy"] if "legacy" in f.metadata else _default_of(f)
 
 
 def _default_of(f: dataclasses.Field[Any]) -> Any:
@@ -260,7 +279,7 @@ def _to_jsonable(value: Any, path: str, annotation: Any) -> Any:
         return {
             f.name: _to_jsonable(getattr(value, f.name), prefix + f.name, hints.get(f.name, Any))
             for f in _init_fields(type(value))
-            if not (f.metadata.get("written_if_set") and getattr(value, f.name) == _default_of(f))
+            if not (f.metadata.get("written_if_set") and getattr(value, f.name) == _legacy_of(f))
         }
     if value is None or isinstance(value, (bool, str)):
         return value
@@ -333,6 +352,8 @@ def _build(cls: type, data: Any, path: str) -> Any:
     for name, f in fields.items():
         if name in data:
             kwargs[name] = _convert(data[name], hints.get(name, Any), prefix + name)
+        elif "legacy" in f.metadata:
+            kwargs[name] = f.metadata["legacy"]  # saved before the field existed (added_field)
         elif f.default is _MISSING and f.default_factory is _MISSING:
             raise ValueError(f"missing required key '{prefix}{name}' ({_type_name(hints.get(name, Any))})")
     return _construct(cls, kwargs, path)

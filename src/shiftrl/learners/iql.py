@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from shiftrl.config import added_field
 from shiftrl.learners._checks import check_common, check_options, check_range
 from shiftrl.learners.common import Batch, LearnerBase
 from shiftrl.learners.losses import (
@@ -71,37 +72,37 @@ class IQLConfig:
     """Lower bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
     log_std_max: float = 2.0
     """Upper bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
-    critic_layer_norm: bool = False
+    critic_layer_norm: bool = added_field(False)
     """LayerNorm after every hidden linear layer of every critic and of the value network V (Linear → LayerNorm →
     ReLU, per-member affine parameters), as in RLPD's and ReBRAC's critics. Why (their argument): normalised
     features bound how far Q can extrapolate beyond the data, which is meant to stop the critic's values from
     growing between iterations. Off: today's critics, bit for bit."""
-    layer_norm_eps: float = 1e-5
+    layer_norm_eps: float = added_field(1e-5)
     """The LayerNorm's ε (> 0, finite), added to the variance before the square root (``torch.nn.LayerNorm``'s
     default); used only with ``critic_layer_norm``."""
-    actor_polyak: float | None = None
+    actor_polyak: float | None = added_field(None)
     """Polyak rate τ_π in (0, 1] of an averaged actor copy π̄ ← (1 − τ_π)·π̄ + τ_π·π after every update; π̄ then acts
     (``act``, ``as_policy``: evaluation and collection) and is saved with the learner, while π keeps training.
     Why: a weighted regression actor can jump between modes from one iteration to the next; the average
     smooths those jumps. None: the trained actor acts (τ_π = 1 acts with a copy equal to it)."""
-    observation_normalisation: Literal["none", "dataset"] = "none"
+    observation_normalisation: Literal["none", "dataset"] = added_field("none")
     """``"dataset"``: standardise observations and next observations (s − mean)/std inside the learner, for
     training and acting (``act`` takes raw observations), with the per-feature mean and std of the observations
     given to the *first* ``fit`` (std floored: :func:`~shiftrl.learners.losses.observation_statistics`), fixed
     afterwards so that later fits on grown data do not shift the inputs under the trained networks; stored in
     ``state_dict``. Why: features of very different scales (MuJoCo velocities against angles) share one first
     layer. ``"none"``: raw observations, as before."""
-    advantage_normalisation: AdvantageNormalisation = "none"
+    advantage_normalisation: AdvantageNormalisation = added_field("none")
     """``"std"``: divide each batch's advantages by their batch standard deviation (floored, detached:
     :func:`~shiftrl.learners.losses.normalise_advantages`) before the temperature, so that 1/β is in units of
     the batch's advantage spread instead of reward units and one value can serve benchmarks of different reward
     scales. ``"none"``: advantages in reward units, as before."""
-    actor_lr_schedule: Literal["constant", "cosine"] = "constant"
+    actor_lr_schedule: Literal["constant", "cosine"] = added_field("constant")
     """``"cosine"``: the actor's learning rate decays as actor_lr·½(1 + cos(π·min(t, T)/T)) over the learner's
     update count t (which carries over between ``fit`` calls and is saved in ``state_dict``), T =
     ``actor_lr_schedule_steps``, and stays 0 after T — IQL's reference implementation
     (``optax.cosine_decay_schedule``). ``"constant"``: actor_lr throughout, as before."""
-    actor_lr_schedule_steps: int = 1_000_000
+    actor_lr_schedule_steps: int = added_field(1_000_000)
     """Horizon T (updates, > 0) of the cosine actor learning-rate schedule; ignored with ``"constant"``. The
     default is the reference's (its 10⁶ training steps); set it to the run's total number of updates, which the
     learner cannot know. A positive default, not "unset", so that ``--set`` overrides work in either order."""
