@@ -170,6 +170,11 @@ class GraphBehaviourPolicy:
         self._n_vetoed_steps = 0
         self._n_graph_steps = 0
         self._n_untried_steps = 0
+        # GraphConfig.graph_acts = "coverage": steps at a recorded greedy pair, their summed coverage, and steps
+        # whose greedy action the learned policy did not support (whatever the draw then decided).
+        self._n_covered_steps = 0
+        self._coverage_sum = 0.0
+        self._n_unsupported_steps = 0
         self._last_obs: np.ndarray | None = None
         self._last_keys = np.zeros(0, dtype=np.int64)
         self._last_from_graph = np.zeros(0, dtype=bool)
@@ -196,8 +201,28 @@ class GraphBehaviourPolicy:
     @property
     def n_vetoed_steps(self) -> int:
         """Steps on which the graph knew the state but the learned policy did not support its greedy action
-        (``GraphConfig.policy_support``), so the learned policy acted."""
+        (``GraphConfig.policy_support``), so the learned policy acted; with ``graph_acts = "coverage"``, those on
+        which the draw of probability ``c`` then also went to the learned policy."""
         return self._n_vetoed_steps
+
+    @property
+    def n_unsupported_steps(self) -> int:
+        """``graph_acts = "coverage"``: steps whose greedy action the learned policy did not support (``s = 0``);
+        of these, :attr:`n_vetoed_steps` went to the learned policy and the rest to the graph (drawn with
+        probability ``c``)."""
+        return self._n_unsupported_steps
+
+    @property
+    def n_covered_steps(self) -> int:
+        """``graph_acts = "coverage"``: steps at a known state whose greedy pair is recorded (untried picks are
+        not), over which :attr:`mean_coverage` averages."""
+        return self._n_covered_steps
+
+    @property
+    def mean_coverage(self) -> float:
+        """``graph_acts = "coverage"``: mean Good–Turing coverage ``c`` of the greedy pairs over the steps at a
+        recorded greedy pair (NaN before any such step)."""
+        return self._coverage_sum / self._n_covered_steps if self._n_covered_steps else math.nan
 
     @property
     def hit_rate(self) -> float:
@@ -215,6 +240,9 @@ class GraphBehaviourPolicy:
         self._n_graph_steps = 0
         self._n_untried_steps = 0
         self._n_vetoed_steps = 0
+        self._n_covered_steps = 0
+        self._coverage_sum = 0.0
+        self._n_unsupported_steps = 0
 
     def reset_episodes(self) -> None:
         """Forget the episodes in progress (call when the environments are reset from outside)."""
@@ -233,21 +261,27 @@ class GraphBehaviourPolicy:
             reseed(fallback)
         self.reset_episodes()
 
-    def counters(self) -> dict[str, int]:
+    def counters(self) -> dict[str, float]:
         """The step counters, for summing a worker copy's back into this policy (:meth:`add_counters`)."""
         return {
             "n_steps": self._n_steps,
             "n_graph_steps": self._n_graph_steps,
             "n_untried_steps": self._n_untried_steps,
             "n_vetoed_steps": self._n_vetoed_steps,
+            "n_covered_steps": self._n_covered_steps,
+            "coverage_sum": self._coverage_sum,
+            "n_unsupported_steps": self._n_unsupported_steps,
         }
 
-    def add_counters(self, counters: dict[str, int]) -> None:
+    def add_counters(self, counters: dict[str, float]) -> None:
         """Add a worker copy's :meth:`counters` to this policy's (so :attr:`hit_rate` covers every worker)."""
         self._n_steps += int(counters["n_steps"])
         self._n_graph_steps += int(counters["n_graph_steps"])
         self._n_untried_steps += int(counters.get("n_untried_steps", 0))
         self._n_vetoed_steps += int(counters.get("n_vetoed_steps", 0))
+        self._n_covered_steps += int(counters.get("n_covered_steps", 0))
+        self._coverage_sum += float(counters.get("coverage_sum", 0.0))
+        self._n_unsupported_steps += int(counters.get("n_unsupported_steps", 0))
 
     # ---------------------------------------------------------------- acting
     def _keys(self, observations: np.ndarray) -> np.ndarray:
@@ -266,8 +300,12 @@ class GraphBehaviourPolicy:
         if self.graph.config.backup_before_acting and self.config.learn_online:
             self.graph.backup_vertices(keys)  # act on fresh values (GraphConfig.backup_before_acting)
         greedy, found = self.graph.greedy_actions(keys, self.rng)
+        coverage = self.graph.config.graph_acts == "coverage"
+        if coverage and found.any():
+            self._act_by_coverage(obs, keys, greedy, found)
         if (
-            self._probabilities is not None
+            not coverage
+            and self._probabilities is not None
             and found.any()
             and self.graph.rule_applies(self.graph.config.policy_support_when)
         ):
@@ -280,7 +318,8 @@ class GraphBehaviourPolicy:
             greedy[vetoed] = 0
             self._n_vetoed_steps += len(vetoed)
         if (
-            self._log_density is not None
+            not coverage
+            and self._log_density is not None
             and self.action_embedding is not None
             and found.any()
             and self.graph.rule_applies(self.graph.config.policy_support_when)
@@ -330,7 +369,38 @@ class GraphBehaviourPolicy:
         self._last_from_graph = found
         return actions
 
-    # ---------------------------------------------------------------- learning
+    def _supports(self, obs: np.ndarray, greedy: np.ndarray) -> np.ndarray:
+        """``GraphConfig.policy_support``'s test of the graph's actions ``greedy`` (keys) at ``obs``, bool ``(b,)``."""
+        support = self.graph.config.policy_support
+        if self._log_density is not None and self.action_embedding is not None:
+            proposed = self.action_embedding.decode(greedy)
+            return density_supports(np.asarray(self._log_density(obs, proposed)), proposed.shape[1], support)
+        if self._probabilities is None:
+            raise RuntimeError("GraphBehaviourPolicy: policy_support needs the learned policy's probabilities")
+        return policy_supports(np.asarray(self._probabilities(obs)), greedy - self._action_offset, support)
+
+    def _act_by_coverage(self, obs: np.ndarray, keys: np.ndarray, greedy: np.ndarray, found: np.ndarray) -> None:
+        """``GraphConfig.graph_acts = "coverage"``: keep each found row with probability ``c + (1 − c)·s``.
+
+        ``found`` and ``greedy`` are changed in place (a row handed to the learned policy gets found False). An
+        untried pick (no recorded pair) has ``c = 1``: a deliberate try, exempt as from ``min_evidence``.
+        """
+        rows = np.flatnonzero(found)
+        cover = self.graph.pair_coverage(keys[rows], greedy[rows])
+        recorded = ~np.isnan(cover)
+        cover = np.where(recorded, cover, 1.0)
+        supported = self._supports(obs[rows], greedy[rows])
+        # One seeded draw per found row, whatever its probability, so the stream does not depend on the values.
+        keep = self.rng.random(len(rows)) < cover + (1.0 - cover) * supported
+        handed = rows[~keep]
+        found[handed] = False
+        greedy[handed] = 0
+        self._n_covered_steps += int(recorded.sum())
+        self._coverage_sum += float(cover[recorded].sum())
+        self._n_unsupported_steps += int((~supported).sum())
+        self._n_vetoed_steps += len(handed)
+
+    # ---------------------------------------------------------------- learning    # ---------------------------------------------------------------- learning
     def observe(
         self,
         observations: np.ndarray,

@@ -24,7 +24,7 @@ call; discrete actions enter one-hot, Box actions raw, scaled to [−1, 1] by th
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, overload
 
@@ -39,9 +39,13 @@ from shiftrl._optim import LeanAdam
 from shiftrl.data import TransitionDataset
 from shiftrl.data.dataset import check_discrete_actions
 
-__all__ = ["ClassifierConfig", "DomainClassifier", "delta_reward_from_logits"]
+__all__ = ["EVIDENCE_ONLY", "ClassifierConfig", "DomainClassifier", "balanced_accuracy_se", "delta_reward_from_logits"]
 
 _STATE_FORMAT = "shiftrl.DomainClassifier/1"
+
+EVIDENCE_ONLY = ("acc_sa_se",)
+"""Diagnostics of :meth:`DomainClassifier.fit` / ``update`` that a run reads (``RobustEvidence``) but does not
+write among its ``classifier_*`` columns, so the records of the runs before them stay byte-identical."""
 _SOURCE, _TARGET = 0, 1
 """Class indices: logits column 0 is the source domain, column 1 the target domain."""
 
@@ -126,6 +130,28 @@ class ClassifierConfig:
             raise ValueError(f"max_eval: expected an int >= 1, got {self.max_eval!r}")
         if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"weight_decay: expected a finite float >= 0, got {self.weight_decay!r}")
+
+
+def balanced_accuracy_se(accuracies: Sequence[float], counts: Sequence[int]) -> float:
+    """Standard error of a balanced accuracy ``(a_S + a_T) / 2`` from its two domains' held-out samples.
+
+    Not a paper equation: each domain's accuracy is a binomial proportion over its ``n`` scored transitions, so
+    ``SE = ½ √(a_S(1 − a_S)/n_S + a_T(1 − a_T)/n_T)`` (``acc_sa_se`` of :meth:`DomainClassifier.fit`, which
+    ``RobustEvidence`` reads). It measures the held-out sample's noise only, not the classifier's from one
+    training to the next.
+
+    Args:
+        accuracies: ``(a_S, a_T)``, each in ``[0, 1]``.
+        counts: ``(n_S, n_T)`` scored transitions, each ``>= 1``.
+    """
+    if len(accuracies) != 2 or len(counts) != 2:
+        raise ValueError(f"balanced_accuracy_se: expected two domains, got {len(accuracies)} and {len(counts)}")
+    variance = 0.0
+    for a, n in zip(accuracies, counts, strict=True):
+        if not (0.0 <= a <= 1.0) or n < 1:
+            raise ValueError(f"balanced_accuracy_se: expected an accuracy in [0, 1] over n >= 1, got {a!r} over {n!r}")
+        variance += a * (1.0 - a) / n
+    return 0.5 * math.sqrt(variance)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -468,7 +494,8 @@ class DomainClassifier:
         Returns diagnostics (all floats), computed without noise on the held-out transitions (at most
         ``max_eval`` per domain), class-balanced so chance level is loss ln 2 ≈ 0.693 / accuracy 0.5:
         ``loss_sa``, ``loss_sas`` (mean cross-entropy averaged over the two domains, = eq. 2 / 2), ``acc_sa``,
-        ``acc_sas`` (balanced accuracy), ``delta_reward_mean_{source,target}``,
+        ``acc_sas`` (balanced accuracy), ``acc_sa_se`` (its standard error from the scored counts,
+        :func:`balanced_accuracy_se`), ``delta_reward_mean_{source,target}``,
         ``prob_target_mean_{source,target}``, ``n_holdout_{source,target}``, ``n_train_{source,target}``,
         ``n_train``, ``steps``, ``total_steps`` and ``train_loss_{sa,sas}`` (noisy training loss over the last
         ≤ 100 steps; NaN when ``steps == 0``). A domain with nothing held out (tiny data) is scored on its
@@ -616,10 +643,12 @@ class DomainClassifier:
         low, high = self.config.clip
         out: dict[str, float] = {}
         per_domain: dict[str, list[float]] = {"loss_sa": [], "loss_sas": [], "acc_sa": [], "acc_sas": []}
+        scored: list[int] = []  # held-out transitions scored per domain (at most max_eval)
         with torch.inference_mode():
             for name, x, hold, label in (("source", x_src, src_hold, _SOURCE), ("target", x_tgt, tgt_hold, _TARGET)):
                 rows = np.flatnonzero(hold) if hold.any() else np.arange(len(x))
                 xe = torch.from_numpy(x[rows[:cap]])
+                scored.append(len(xe))
                 sa, sas = self._logits(xe)
                 y = torch.full((len(xe),), label)
                 for head, logits in (("sa", sa), ("sas", sas)):
@@ -633,6 +662,7 @@ class DomainClassifier:
                 )
                 out[f"n_holdout_{name}"] = float(hold.sum())
         main = {key: 0.5 * (values[0] + values[1]) for key, values in per_domain.items()}
+        main["acc_sa_se"] = balanced_accuracy_se(per_domain["acc_sa"], scored)
         return {**main, **out}
 
     # ------------------------------------------------------------------ persistence

@@ -20,23 +20,27 @@ stays in the pure functions of :mod:`shiftrl.corrections`; this module feeds the
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import ClassVar, Protocol
 
 import numpy as np
 
 from shiftrl.corrections import (
+    DELTA_CENTRES,
     DELTA_SUPPORTS,
     CorrectionConfig,
+    DeltaCentre,
     DeltaSupport,
     GraphEta,
     RewardCorrection,
     SourceFilter,
     correct_delta_reward,
     dynamics_ratio_weights,
+    median_centred_delta,
     pair_support_mask,
     source_filter_mask,
+    sticky_evidence_choice,
     support_gated_delta,
 )
 from shiftrl.data import TransitionDataset
@@ -45,6 +49,7 @@ from shiftrl.learners.common import CRITIC_WEIGHT
 
 __all__ = [
     "EVIDENCE_ACCURACY",
+    "EVIDENCE_Z",
     "H2O_CLIP",
     "Bounded",
     "ByEvidence",
@@ -52,6 +57,7 @@ __all__ = [
     "CriticWeights",
     "Eq14",
     "RawRewards",
+    "RobustEvidence",
     "Scorer",
     "SourceCorrection",
     "SourceCorrector",
@@ -68,6 +74,10 @@ correction is used instead. Stated before the runs that test it, from the accura
 on the five gridworld layouts (where eq. 14 works), 0.999–1.000 on highway and 0.97–1.00 on the MuJoCo development
 tasks (where eq. 14's Δr is −7 to −8 nats per step; docs/method.md, "Choosing the correction from the
 classifiers' evidence")."""
+
+EVIDENCE_Z = 2.0
+"""``RobustEvidence.z``: the choice switches only when q_SA's accuracy lies more than 2 σ from the threshold
+(:func:`shiftrl.corrections.sticky_evidence_choice`). Not tuned: the conventional two-sided 95% level."""
 
 H2O_CLIP = (1e-5, 1.0)
 """[low, high] of ``h2o``'s dynamics-ratio weights: the clip of H2O's authors' code (``clip_dynamics_ratio_min``
@@ -110,10 +120,17 @@ class SourceCorrection:
         """This correction with the run's :class:`CorrectionConfig` filled in (only :class:`Bounded` reads it)."""
         return self
 
-    def choose(self, evidence: Mapping[str, float]) -> tuple[SourceCorrection, dict[str, float]]:
-        """The correction this iteration uses, given the classifiers' held-out diagnostics, and what to record
-        of the choice (only :class:`ByEvidence` chooses; every other correction is itself, recording nothing)."""
+    def choose(
+        self, evidence: Mapping[str, float], history: Sequence[Mapping[str, float]] = ()
+    ) -> tuple[SourceCorrection, dict[str, float]]:
+        """The correction this iteration uses, given the classifiers' held-out diagnostics (``history``: those of
+        the earlier iterations, oldest first), and what to record of the choice (only :class:`ByEvidence` and
+        :class:`RobustEvidence` choose; every other correction is itself, recording nothing)."""
         return self, {}
+
+    def delta_info(self, delta: np.ndarray | None) -> dict[str, float]:
+        """What this (choosing) correction records of eq. 14's Δr every iteration, whatever it chose."""
+        return {}
 
     @property
     def keep_at_least(self) -> float | None:
@@ -153,12 +170,19 @@ class Eq14(SourceCorrection):
     support: DeltaSupport = "everywhere"
     """Where Δr is added: ``everywhere`` (as printed) or ``target-pairs`` (only on source transitions whose pair
     (φ(s), a) the target data hold, with φ of the method's graph config; :func:`support_gated_delta`)."""
+    centre: DeltaCentre = "none"
+    """What Δr is centred on before it is added: ``none`` (as printed) or ``median``, Δr − median(Δr) over the
+    source transitions (:func:`shiftrl.corrections.median_centred_delta`; records ``relabel_delta_median``).
+    Why: where q_SA separates the domains, almost every source transition gets the same large negative Δr, whose
+    constant part pays the learner to end the episode (docs/method.md, "A robust choice of the correction")."""
 
     uses_delta: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         if self.support not in DELTA_SUPPORTS:
             raise ValueError(f"support: unknown choice {self.support!r} (valid: {', '.join(DELTA_SUPPORTS)})")
+        if self.centre not in DELTA_CENTRES:
+            raise ValueError(f"centre: unknown choice {self.centre!r} (valid: {', '.join(DELTA_CENTRES)})")
 
     @property
     def support_gated(self) -> bool:
@@ -173,11 +197,15 @@ class Eq14(SourceCorrection):
         supported: np.ndarray | None,
     ) -> tuple[TransitionDataset, dict[str, float]]:
         assert delta is not None  # uses_delta: the call computed it
+        info: dict[str, float] = {}
+        if self.centre == "median":
+            centred, median = median_centred_delta(delta)
+            delta, info["relabel_delta_median"] = centred.astype(np.float32), median
         if not self.support_gated:
-            return _relabelled(source, delta, None), {}
+            return _relabelled(source, delta, None), info
         if supported is None:
             raise ValueError("supported: a correction with support='target-pairs' needs the run's support index")
-        return _relabelled(source, delta, supported), {"relabel_supported": float(supported.mean())}
+        return _relabelled(source, delta, supported), {**info, "relabel_supported": float(supported.mean())}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -300,7 +328,9 @@ class ByEvidence(SourceCorrection):
     def support_gated(self) -> bool:
         return self.overlapping.support_gated or self.separated.support_gated
 
-    def choose(self, evidence: Mapping[str, float]) -> tuple[SourceCorrection, dict[str, float]]:
+    def choose(
+        self, evidence: Mapping[str, float], history: Sequence[Mapping[str, float]] = ()
+    ) -> tuple[SourceCorrection, dict[str, float]]:
         if "acc_sa" not in evidence:
             raise ValueError("ByEvidence: needs the classifiers' held-out diagnostics (acc_sa), got none")
         acc = float(evidence["acc_sa"])
@@ -309,6 +339,59 @@ class ByEvidence(SourceCorrection):
         use_eq14 = acc < self.threshold
         chosen = self.overlapping if use_eq14 else self.separated
         return chosen, {"relabel_eq14": float(use_eq14), "relabel_acc_sa": acc}
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobustEvidence(ByEvidence):
+    """:class:`ByEvidence` made robust to noisy evidence: the choice switches only when q_SA's held-out accuracy
+    is decisively on the other side of ``threshold``, and eq. 14's branch is median-centred.
+
+    Per iteration, :func:`shiftrl.corrections.sticky_evidence_choice` over this run's accuracies so far: the
+    first iteration takes the point estimate; later ones switch only where ``|acc − threshold| > z·σ``, σ
+    combining the held-out standard error (``acc_sa_se``) and the accuracy's variation between iterations, and
+    otherwise keep the previous choice (docs/method.md, "A robust choice of the correction"). Records every
+    iteration ``relabel_eq14``, ``relabel_acc_sa``, ``relabel_acc_sa_se``, ``relabel_acc_sa_sigma`` and
+    ``relabel_delta_median`` (eq. 14's median Δr over the source, whichever correction was chosen).
+    """
+
+    z: float = EVIDENCE_Z
+    """σ the accuracy must clear to switch (:data:`EVIDENCE_Z`)."""
+    overlapping: SourceCorrection = field(default_factory=lambda: Eq14(centre="median"))
+    """The correction where the domains' (s, a) overlap: eq. 14 less its median over the source."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if isinstance(self.z, bool) or not isinstance(self.z, int | float) or not (np.isfinite(self.z) and self.z > 0):
+            raise ValueError(f"z: expected a finite value > 0, got {self.z!r}")
+
+    def resolve(self, base: CorrectionConfig) -> RobustEvidence:
+        return replace(self, overlapping=self.overlapping.resolve(base), separated=self.separated.resolve(base))
+
+    def choose(
+        self, evidence: Mapping[str, float], history: Sequence[Mapping[str, float]] = ()
+    ) -> tuple[SourceCorrection, dict[str, float]]:
+        rows = [*history, evidence]
+        for i, row in enumerate(rows):
+            for key in ("acc_sa", "acc_sa_se"):
+                if key not in row or not np.isfinite(float(row[key])):
+                    got = row.get(key, "none")
+                    raise ValueError(f"RobustEvidence: needs a finite {key} in every iteration's diagnostics, "
+                                     f"iteration {i} has {got!r}")  # fmt: skip
+        acc = np.array([float(row["acc_sa"]) for row in rows])
+        se = np.array([float(row["acc_sa_se"]) for row in rows])
+        use, sigma = sticky_evidence_choice(acc, se, self.threshold, self.z)
+        use_eq14 = bool(use[-1])
+        chosen = self.overlapping if use_eq14 else self.separated
+        info = {
+            "relabel_eq14": float(use_eq14),
+            "relabel_acc_sa": float(acc[-1]),
+            "relabel_acc_sa_se": float(se[-1]),
+            "relabel_acc_sa_sigma": float(sigma[-1]),
+        }
+        return chosen, info
+
+    def delta_info(self, delta: np.ndarray | None) -> dict[str, float]:
+        return {} if delta is None else {"relabel_delta_median": float(np.median(delta))}
 
 
 # ------------------------------------------------------------------------------------------- the arithmetic
@@ -504,11 +587,17 @@ class SourceCorrector:
     ) -> None:
         self.correction, self.source = correction.resolve(base), source
         self.support = _TargetSupport(source, target, graph) if self.correction.support_gated else None
+        self.history: list[dict[str, float]] = []  # the distinct evidence of the earlier calls, oldest first
 
     def __call__(self, classifier: Scorer | None, evidence: Mapping[str, float] | None = None) -> CorrectedSource:
         """This iteration's corrected source; ``evidence`` is the classifiers' latest held-out diagnostics (the
         dict ``DomainClassifier.fit`` / ``update`` returned), which a :class:`ByEvidence` correction reads."""
-        correction, choice = self.correction.choose({} if evidence is None else evidence)
+        current = {} if evidence is None else dict(evidence)
+        # Algorithm 2 reuses line 4's diagnostics when it did not retrain (iteration 1): the same evidence once.
+        history = self.history[:-1] if self.history and self.history[-1] == current else self.history
+        correction, choice = self.correction.choose(current, history)
         corrected = CorrectedSource(correction, self.source, classifier, self.support)
-        corrected.choice = choice
+        corrected.choice = {**choice, **self.correction.delta_info(corrected.delta)}
+        if not self.history or self.history[-1] != current:
+            self.history.append(current)
         return corrected

@@ -20,6 +20,9 @@ function:
   ``ours-supported-dr``; why below).
 * :func:`dynamics_ratio_weights` — H2O's weights of the source Bellman errors: the dynamics ratio
   p_target(s'|s,a)/p_source(s'|s,a) = exp(Δr), clipped (Niu et al., NeurIPS 2022; method ``h2o``).
+* :func:`median_centred_delta` — eq. 14's Δr less its median over the source transitions (``Eq14.centre``).
+* :func:`sticky_evidence_choice` — eq. 14 or the bounded correction, chosen from q_SA's held-out accuracy only
+  where the evidence is decisive given its noise, else kept (``RobustEvidence``).
 * :func:`relative_eta` — η for the graph that never keeps *fewer* than the top ξ_g of the source transitions
   by q_SAS: ``min(η, quantile_{1−ξ_g}(q_SAS on source))``.
 
@@ -48,6 +51,7 @@ from typing import Literal
 import numpy as np
 
 __all__ = [
+    "DELTA_CENTRES",
     "DELTA_SUPPORTS",
     "FILTER_SCORES",
     "GRAPH_ETAS",
@@ -57,10 +61,12 @@ __all__ = [
     "clipped_delta_reward",
     "correct_delta_reward",
     "dynamics_ratio_weights",
+    "median_centred_delta",
     "pair_support_mask",
     "relative_eta",
     "source_filter_mask",
     "standardized_delta_reward",
+    "sticky_evidence_choice",
     "support_gated_delta",
     "target_quantile_mask",
     "top_fraction_mask",
@@ -78,6 +84,9 @@ FILTER_SCORES: tuple[str, ...] = ("delta_r", "q_sas")
 GRAPH_ETAS: tuple[str, ...] = ("absolute", "relative")
 DELTA_SUPPORTS: tuple[str, ...] = ("everywhere", "target-pairs")
 """Where eq. 14's Δr is added to source rewards: ``everywhere`` (the paper) or ``target-pairs`` (gated)."""
+DeltaCentre = Literal["none", "median"]
+DELTA_CENTRES: tuple[str, ...] = ("none", "median")
+"""What eq. 14's Δr is centred on before it is added: ``none`` (the paper) or its ``median`` over the source."""
 
 
 # ------------------------------------------------------------------------------------------------ checks
@@ -245,6 +254,61 @@ def correct_delta_reward(kind: str, delta: np.ndarray, rewards: np.ndarray) -> n
     if kind == "clipped":
         return clipped_delta_reward(delta, rewards)
     raise ValueError(f"reward: unknown reward correction {kind!r} (valid: {', '.join(REWARD_CORRECTIONS)})")
+
+
+def median_centred_delta(delta: np.ndarray) -> tuple[np.ndarray, float]:
+    """Eq. 14's Δr less its median over the source transitions: ``(Δr − median Δr, median Δr)``; float64 (N,).
+
+    Where almost every source transition is penalised (a q_SA that separates the domains: Δr ≈ −5.6 nats per
+    step against a reward of +1 per step), the constant part pays the learner to end the episode; the median
+    removes it, and a transition less plausible in the target than the typical one is still penalised. Where
+    most source transitions are as plausible in the target as in the source (most Δr ≈ 0), the median is ≈ 0
+    and this is eq. 14. The median, not the mean: a tail of very implausible transitions (Δr at the clip, −10)
+    does not shift the typical one's correction away from 0.
+    """
+    d = _scores("delta", delta)
+    median = float(np.median(d))
+    out: np.ndarray = d - median
+    return out, median
+
+
+def sticky_evidence_choice(
+    accuracies: np.ndarray, standard_errors: np.ndarray, threshold: float, z: float = 2.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per iteration, whether to use eq. 14 (q_SA's accuracy below ``threshold``), deciding only on decisive evidence.
+
+    Not a paper equation. Iteration 0 takes the point estimate, ``a_0 < threshold``. Iteration ``k > 0`` switches
+    only if ``|a_k − threshold| > z · σ_k`` and keeps the previous choice otherwise, where
+    ``σ_k² = SE_k² + ½ · mean_{j ≤ k} (a_j − a_{j−1})²``: the held-out sample's variance (``SE_k``, from the
+    scored counts) plus the von Neumann estimate of the accuracy's variance from one training to the next (half
+    the mean squared successive difference, which a steady trend barely inflates). The second term matters: with
+    10⁴ held-out pairs SE is ≈ 0.003, but a warm-started q_SA moves by several hundredths between iterations.
+    An accuracy alternating ``threshold ± d`` gives ``σ ≥ √2·d``, so ``|a − threshold| = d < z·σ`` and it
+    never flips at ``z ≥ 1/√2``.
+
+    Args:
+        accuracies: ``(K,)`` q_SA held-out balanced accuracies, one per iteration so far, in order.
+        standard_errors: ``(K,)`` their held-out standard errors (``>= 0``).
+        threshold: the accuracy at or above which the bounded correction is used.
+        z: how many σ the evidence must clear to switch (``> 0``).
+
+    Returns:
+        ``(use_eq14, sigma)``: bool ``(K,)`` and float64 ``(K,)``.
+    """
+    a = _scores("accuracies", accuracies)
+    se = _scores("standard_errors", standard_errors)
+    if se.shape != a.shape or (se < 0).any():
+        raise ValueError(f"standard_errors: expected {len(a)} values >= 0 (as accuracies), got {se.tolist()}")
+    if not (math.isfinite(z) and z > 0.0):
+        raise ValueError(f"z: expected a finite value > 0, got {z!r}")
+    squared_steps = np.concatenate([[0.0], np.cumsum(np.diff(a) ** 2)])  # (K,) Σ_{j≤k} (a_j − a_{j−1})²
+    refit = np.where(np.arange(len(a)) > 0, squared_steps / np.maximum(2 * np.arange(len(a)), 1), 0.0)
+    sigma: np.ndarray = np.sqrt(se**2 + refit)
+    use = np.zeros(len(a), dtype=bool)
+    for k in range(len(a)):
+        below = bool(a[k] < threshold)
+        use[k] = below if k == 0 or abs(a[k] - threshold) > z * sigma[k] else use[k - 1]
+    return use, sigma
 
 
 # ------------------------------------------------------------------------------------------- support gate

@@ -17,7 +17,7 @@ import numpy as np
 
 from shiftrl._methods import MAIN_METHODS, RECOMMENDED
 from shiftrl.behaviour import GraphBehaviourPolicy
-from shiftrl.classifiers import ClassifierConfig, DomainClassifier
+from shiftrl.classifiers import EVIDENCE_ONLY, ClassifierConfig, DomainClassifier
 from shiftrl.correction import (
     H2O_CLIP,
     Bounded,
@@ -26,6 +26,7 @@ from shiftrl.correction import (
     CriticWeights,
     Eq14,
     RawRewards,
+    RobustEvidence,
     Scorer,
     SourceCorrection,
     SourceCorrector,
@@ -178,6 +179,8 @@ _POLICY = PolicyCollector()
 _THIN_GRAPH: dict[str, Any] = {"min_evidence": DEFER_EVIDENCE}
 _NOISY_GRAPH: dict[str, Any] = {**_THIN_GRAPH, "min_evidence_when": "stochastic"}
 _VETO_GRAPH: dict[str, Any] = {**_NOISY_GRAPH, "policy_support": SUPPORT, "policy_support_when": "stochastic"}
+# Where the graph acts, from each greedy pair's Good–Turing coverage and the learned policy's support of it.
+_COVERAGE_GRAPH: dict[str, Any] = {"graph_acts": "coverage", "policy_support": SUPPORT}
 # Box actions only: K-bins of the actions' first 2 principal components, at their quantiles (as the state φ bins
 # its components), instead of K-bins of every action dimension (docs/method.md, "A φ for continuous actions").
 _CONTINUOUS_ACTIONS: dict[str, Any] = {
@@ -233,6 +236,10 @@ METHODS: dict[str, MethodSpec] = {
     # accuracy shows the domains' (s, a) overlap, ours-filtered-supported's bounded correction where it does not.
     # Its graph merges continuous actions by projection (no effect on discrete actions).
     "ours-auto": _ours(ByEvidence(), **_VETO_GRAPH, **_CONTINUOUS_ACTIONS),
+    # The same two parts made robust to noisy evidence (issue 34): eq. 14 (median-centred) or the bounded
+    # correction, switching only on decisive evidence (RobustEvidence); the graph acts with probability
+    # c + (1 − c)·s from its greedy pair's Good–Turing coverage c, with no global switch (GraphConfig.graph_acts).
+    "ours-evidence": _ours(RobustEvidence(), **_COVERAGE_GRAPH, **_CONTINUOUS_ACTIONS),
     # Eq. 14's Δr only where the target data hold (φ(s), a) (docs/method.md, "Δr only where the target identifies
     # it"); darc-supported-dr is the same change to the baseline, so that the two can be compared fairly.
     "ours-supported-dr": _ours(Eq14(support="target-pairs")),
@@ -246,7 +253,10 @@ leaves thinly evidenced greedy choices to the learned policy (``GraphConfig.min_
 (``GraphConfig.min_evidence_when``), and ``ours-filtered-supported``, which then also leaves to the learned policy
 the greedy actions that policy does not support (``GraphConfig.policy_support``), ``ours-supported-dr`` /
 ``darc-supported-dr``, which add eq. 14's Δr only where the target data hold the pair (``Eq14.support``), and
-``h2o`` (:class:`shiftrl.correction.CriticWeights`). Each is a :class:`MethodSpec` of three parts."""
+``h2o`` (:class:`shiftrl.correction.CriticWeights`), ``ours-auto`` (the correction chosen from q_SA's held-out
+accuracy, :class:`shiftrl.correction.ByEvidence`) and ``ours-evidence`` (that choice made robust to noisy evidence,
+:class:`shiftrl.correction.RobustEvidence`, with a graph that acts by its p̂'s coverage,
+``GraphConfig.graph_acts``). Each is a :class:`MethodSpec` of three parts."""
 
 
 @dataclass(frozen=True)
@@ -317,6 +327,11 @@ METHOD_INFO: dict[str, MethodInfo] = {
         _EVIDENCE,
         "ours: eq. 14 if q_SA's held-out accuracy < 0.9, else the top-50% filter",
         _here("Choosing the correction from the classifiers' evidence"),
+    ),
+    "ours-evidence": MethodInfo(
+        _EVIDENCE,
+        "ours-auto, robust: sticky choice, median-centred eq. 14, graph acts by its p̂'s coverage",
+        _here("A robust choice of the correction"),
     ),
     "ours-supported-dr": MethodInfo(_GATED, "ours adding Δr only where the target data hold (φ(s), a)", _WHERE),
     "darc-supported-dr": MethodInfo(_GATED, "darc adding Δr only where the target data hold (φ(s), a)", _WHERE),
@@ -625,6 +640,12 @@ class _RunLog:
             self.pending["graph_untried_steps"] = policy.n_untried_steps
             if policy.graph.config.policy_support > 0:  # only then: older records stay byte-identical
                 self.pending["graph_vetoed_steps"] = policy.n_vetoed_steps
+            if policy.graph.config.graph_acts == "coverage":  # only then, likewise
+                self.pending["graph_steps"] = policy.n_graph_steps
+                self.pending["graph_unsupported_steps"] = policy.n_unsupported_steps
+                self.pending["graph_coverage_steps"] = policy.n_covered_steps
+                if policy.n_covered_steps:  # the mean is undefined without a step at a recorded greedy pair
+                    self.pending["graph_coverage_mean"] = record_float(policy.mean_coverage)
         if self.graph_info is not None:
             self.pending["source_kept"] = int(self.graph_info.n_source_kept)
             self.pending["source_total"] = int(self.graph_info.n_source_total)
@@ -661,7 +682,13 @@ class _RunLog:
         if interim is not None:  # only then does the count vary by row (older records stay byte-identical)
             row["eval_episodes"] = n_episodes
         row.update({k2: v for k2, v in self.pending.items() if k2 not in row})
-        row.update({f"classifier_{k2}": record_float(v) for k2, v in sorted(self.classifier.items())})
+        row.update(
+            {
+                f"classifier_{k2}": record_float(v)
+                for k2, v in sorted(self.classifier.items())
+                if k2 not in EVIDENCE_ONLY
+            }
+        )
         row.update({f"learner_{k2}": record_float(v) for k2, v in sorted(self.learner.items())})
         row.update({k2: record_float(v) for k2, v in sorted(self.relabel.items())})
         self.pending = {}

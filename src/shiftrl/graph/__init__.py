@@ -27,6 +27,8 @@ Pure functions, one per equation:
 * :func:`state_values_untried` — that max with untried actions at the prior ``GraphConfig.untried_value``;
 * :func:`pair_evidence`, :func:`pair_outcomes` — how many transitions and outcomes p̂ of a pair rests on
   (``GraphConfig.min_evidence``);
+* :func:`good_turing_coverage` — the Good–Turing share of a pair's next outcomes that p̂ has already seen
+  (``GraphConfig.graph_acts = "coverage"``);
 * :func:`self_loop_backup` — eq. 8 solved exactly for a pair that loops back to its own state
   (``GraphConfig.exact_self_loops``).
 
@@ -56,6 +58,7 @@ from shiftrl.graph.equations import (
     bellman_backup,
     empirical_dynamics,
     empirical_dynamics_target_first,
+    good_turing_coverage,
     intrinsic_reward,
     pair_evidence,
     pair_outcomes,
@@ -82,6 +85,7 @@ __all__ = [
     "embedding_from_state_dict",
     "empirical_dynamics",
     "empirical_dynamics_target_first",
+    "good_turing_coverage",
     "intrinsic_reward",
     "make_action_embedding",
     "make_embedding",

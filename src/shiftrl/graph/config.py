@@ -110,6 +110,20 @@ class GraphConfig:
     pair has one outcome, the vertex's statistics are the state's own and the graph knows walls the learned policy
     may not (gridworld, iteration 1)."""
 
+    graph_acts: Literal["greedy", "coverage"] = "greedy"
+    """Who acts at a state the graph knows. ``"greedy"`` (the default): the graph's greedy action, subject to
+    ``min_evidence`` and ``policy_support`` as their ``*_when`` fields say (Algorithm 1 as printed when those are
+    off). ``"coverage"``: per step, the graph's greedy pair ``(φ(s), a*)`` acts with probability
+    ``c + (1 − c)·s`` and the learned policy otherwise, where ``c`` is the Good–Turing coverage of the pair's
+    outcomes (:func:`~shiftrl.graph.good_turing_coverage` on its counts N(s, a, s'), source and target) and
+    ``s`` is 1 if the learned policy supports ``a*`` (the ``policy_support`` test, which must be > 0;
+    ``policy_support_when`` must be ``"always"``: the coverage, not a global switch, decides where the test
+    counts), else 0; the draw is from the behaviour policy's seeded rng. An untried action chosen through
+    ``untried_value`` is exempt (``c = 1``), as from ``min_evidence``. Why: ``*_when = "stochastic"`` is one
+    flag for the whole graph, and on K-bins of a continuous state some pair always shows two outcomes, so the
+    veto then applies everywhere, also where p̂ is well covered (docs/method.md, "Acting where p̂ covers its
+    outcomes")."""
+
     exact_self_loops: bool = False
     """How the incremental updates of eq. 8 (the step's pair, the sampled batch of Algorithm 1 line 23, the
     episode's reverse sweep) back up a pair with an edge back to its own state. False (the default): the plain
@@ -208,6 +222,7 @@ class GraphConfig:
                 "a finite value >= 0",
             ),
             ("policy_support_when", self.policy_support_when in ("always", "stochastic"), "'always' or 'stochastic'"),
+            ("graph_acts", self.graph_acts in ("greedy", "coverage"), "'greedy' or 'coverage'"),
             ("action_phi", self.action_phi in ("kbins", "pca"), "'kbins' or 'pca'"),
             (
                 "action_phi_components",
@@ -229,6 +244,16 @@ class GraphConfig:
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"GraphConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
+        if self.graph_acts == "coverage" and self.policy_support == 0:
+            raise ValueError(
+                "GraphConfig.policy_support: expected a value > 0 with graph_acts = 'coverage' (its test is s), "
+                f"got {self.policy_support!r}"
+            )
+        if self.graph_acts == "coverage" and self.policy_support_when != "always":
+            raise ValueError(
+                "GraphConfig.policy_support_when: expected 'always' with graph_acts = 'coverage' (the coverage "
+                f"decides where the test counts), got {self.policy_support_when!r}"
+            )
         if self.bins_features is not None:
             if len(self.bins_features) == 0 or any(i < 0 for i in self.bins_features):
                 raise ValueError(

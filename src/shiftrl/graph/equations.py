@@ -11,7 +11,9 @@
 * :func:`self_loop_backup` — eq. 8 for the pairs that loop back to their own state, solved exactly given the
   state's other actions (``GraphConfig.exact_self_loops``; the same fixed point as eq. 8);
 * :func:`pair_evidence` — how many transitions eq. 6's ``p̂(·|s,a)`` rests on, which the greedy choice of
-  Algorithm 1 line 17 may require to be large enough (``GraphConfig.min_evidence``, a departure).
+  Algorithm 1 line 17 may require to be large enough (``GraphConfig.min_evidence``, a departure);
+* :func:`good_turing_coverage` — the Good–Turing estimate of how much of ``p(·|s,a)``'s mass the outcomes seen
+  so far cover, which decides how often the graph acts (``GraphConfig.graph_acts = "coverage"``, a departure).
 
 Arrays are indexed by dense ids: ``edge_sa`` maps an edge to its state-action pair, ``sa_vertex`` a pair to its
 vertex. :class:`shiftrl.graph.TransitionGraph` keeps those arrays and calls these functions.
@@ -27,6 +29,7 @@ __all__ = [
     "bellman_backup",
     "empirical_dynamics",
     "empirical_dynamics_target_first",
+    "good_turing_coverage",
     "intrinsic_reward",
     "pair_evidence",
     "self_loop_backup",
@@ -129,6 +132,39 @@ def pair_outcomes(edge_probs: np.ndarray, edge_sa: np.ndarray, n_sa: int) -> np.
     """
     probs = np.asarray(edge_probs, dtype=np.float64)
     out: np.ndarray = np.bincount(np.asarray(edge_sa)[probs > 0], minlength=n_sa).astype(np.int64)
+    return out
+
+
+def good_turing_coverage(pair_counts: np.ndarray, pair_singletons: np.ndarray) -> np.ndarray:
+    """Good–Turing coverage of each pair's sample: ``c(s,a) = 1 − n₁(s,a) / N(s,a)``.
+
+    Not a paper equation: Good's (1953) estimate of the *missing mass* — the probability that the next
+    transition from ``(s, a)`` lands on an outcome ``(φ(s'), terminal)`` never seen from it — is ``n₁/N``, the
+    share of the pair's ``N`` transitions whose outcome was seen exactly once; ``c`` is its complement, the
+    estimated probability that the next outcome is one p̂ (eq. 6) already has. ``c = 1`` for a pair with a single
+    outcome seen twice or more, ``c = 0`` for a pair seen once (or whose every outcome was seen once: on K-bins of
+    a continuous state, a p̂ spread over many cells). ``GraphConfig.graph_acts = "coverage"`` lets the graph act
+    at a known state with probability ``c + (1 − c)·s`` (``s``: the learned policy supports the graph's action).
+
+    Args:
+        pair_counts: ``(P,)`` ``N(s, a)`` of each pair, ``>= 1``.
+        pair_singletons: ``(P,)`` ``n₁(s, a)``: how many of the pair's outcomes have count exactly 1
+            (``0 <= n₁ <= N``).
+
+    Returns:
+        ``(P,)`` float64 in ``[0, 1]``.
+    """
+    n = np.asarray(pair_counts, dtype=np.int64)
+    n1 = np.asarray(pair_singletons, dtype=np.int64)
+    if n.shape != n1.shape or n.ndim != 1:
+        raise ValueError(f"good_turing_coverage: expected two (P,) arrays, got shapes {n.shape} and {n1.shape}")
+    bad = np.flatnonzero((n < 1) | (n1 < 0) | (n1 > n))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(
+            f"good_turing_coverage: pair {i} has N = {int(n[i])} and n1 = {int(n1[i])}; expected 0 <= n1 <= N, N >= 1"
+        )
+    out: np.ndarray = 1.0 - n1 / n
     return out
 
 

@@ -35,6 +35,7 @@ from shiftrl.graph.equations import (
     bellman_backup,
     empirical_dynamics,
     empirical_dynamics_target_first,
+    good_turing_coverage,
     intrinsic_reward,
     pair_evidence,
     pair_outcomes,
@@ -305,6 +306,25 @@ class TransitionGraph:
                 actions[rows[explore]] = self._actions.keys[np.argmax(pick, axis=1)]
                 found[rows[explore]] = True  # a deliberate try is exempt from min_evidence
         return actions, found
+
+    def pair_coverage(self, keys: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Good–Turing coverage ``1 − n₁/N`` of each ``(φ(s), a)``'s outcomes, float64 ``(B,)`` (NaN where the
+        pair is not recorded); :func:`~shiftrl.graph.good_turing_coverage`.
+
+        ``N`` and ``n₁`` are over all the pair's transitions, source and target (the counts ``N(s, a, s')``):
+        the question is whether the outcomes seen so far cover the next one, and with the target override a
+        pair the target tried once keeps the source's evidence of where it leads. Computed on demand from the
+        stored edge counts of the asked pairs only (one gather of their edges), so building the graph costs
+        nothing more and only ``graph_acts = "coverage"`` pays.
+        """
+        sa = self._lookup_pairs(keys, actions)[2]
+        out = np.full(len(sa), np.nan)
+        rows = np.flatnonzero(sa >= 0)
+        if rows.size:
+            owner, edges = self._pair_edges.children(sa[rows])
+            singles = np.bincount(owner, weights=self._e_count.data[edges] == 1, minlength=len(rows))
+            out[rows] = good_turing_coverage(self._sa_count.data[sa[rows]], singles.astype(np.int64))
+        return out
 
     def has_pairs(self, keys: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Whether each ``(φ(s), a)`` is a recorded pair of the graph, bool ``(B,)``."""
