@@ -4,7 +4,9 @@ Figures:
 * full-sweep edge updates per second of ``TransitionGraph.solve`` on a random graph of 50k vertices, 5 actions,
   ~150k edges, and the ratio against a plain Python dict implementation of the same sweep, in the same run;
 * seconds to build a graph from 100k transitions (``from_datasets``: K-bins fit, keys, ``add_many``; no solve);
-* milliseconds per behaviour-policy step (act + add + visited/sampled update, episode sweep every 100 steps).
+* milliseconds per behaviour-policy step (act + add + visited/sampled update, episode sweep every 100 steps), and
+  the same with ``GraphConfig.graph_acts = "coverage"`` (the greedy pair's coverage and the learned policy's
+  support looked up every step).
 
 Run: ``.venv/bin/python bench/graph.py`` — the last line is ``key=value`` figures.
 """
@@ -12,6 +14,7 @@ Run: ``.venv/bin/python bench/graph.py`` — the last line is ``key=value`` figu
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -107,7 +110,7 @@ def synthetic_dataset(rng: np.random.Generator, n: int, obs_dim: int = 6) -> Tra
     )
 
 
-def bench_build_and_step(rng: np.random.Generator) -> tuple[float, float]:
+def bench_build_and_step(rng: np.random.Generator) -> tuple[float, float, float]:
     data = synthetic_dataset(rng, 100_000)
     config = GraphConfig(n_bins=6)
     TransitionGraph.from_datasets(data.subset(np.arange(2000)), None, None, config=config, solve=False)  # warm-up
@@ -119,27 +122,54 @@ def bench_build_and_step(rng: np.random.Generator) -> tuple[float, float]:
     sweeps = g.solve()
     print(f"  its solve to tol {config.solve_tol}: {sweeps} sweeps, {time.perf_counter() - start:.3f} s")
 
-    walker = np.random.default_rng(1)
-    policy = GraphBehaviourPolicy(g, None, lambda o: walker.integers(0, N_ACTIONS, len(o)), np.random.default_rng(2))
     n_steps = 3000
-    rows = rng.integers(0, len(data), n_steps + 1)
-    observations = data.observations[rows]
+    observations = data.observations[rng.integers(0, len(data), n_steps + 1)]
+    policy = GraphBehaviourPolicy(g, None, RandomFallback(1), np.random.default_rng(2))
+    step_ms = steps_ms(policy, observations)
+    print(f"behaviour step: {step_ms:.3f} ms (hit rate {policy.hit_rate:.2f}, batch {config.sampled_batch_size})")
+    covered = replace(config, graph_acts="coverage", policy_support=1.0)
+    g, _ = TransitionGraph.from_datasets(data, None, None, embedding=KBinsEmbedding(6), config=covered)
+    policy = GraphBehaviourPolicy(g, None, RandomFallback(1), np.random.default_rng(2))
+    coverage_ms = steps_ms(policy, observations)
+    print(
+        f"  with graph_acts='coverage': {coverage_ms:.3f} ms (hit rate {policy.hit_rate:.2f}, mean coverage "
+        f"{policy.mean_coverage:.2f}, vetoed {policy.n_vetoed_steps} of {policy.n_steps})"
+    )
+    return build_s, step_ms, coverage_ms
+
+
+class RandomFallback:
+    """A learned-policy stand-in: uniform random actions, and random π(·|s) rows for ``policy_support``."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        return self.rng.integers(0, N_ACTIONS, len(observations))
+
+    def action_probabilities(self, observations: np.ndarray) -> np.ndarray:
+        return self.rng.dirichlet(np.ones(N_ACTIONS), len(observations))
+
+
+def steps_ms(policy: GraphBehaviourPolicy, observations: np.ndarray) -> float:
+    """Milliseconds per step of one sub-environment walking ``observations`` (an episode ends every 100 steps)."""
     start = time.perf_counter()
-    for t in range(n_steps):
+    for t in range(len(observations) - 1):
         o, o2 = observations[t : t + 1], observations[t + 1 : t + 2]
         a = policy(o)
         end = np.array([t % 100 == 99])
         policy.observe(o, a, np.array([0.1]), o2, np.array([False]), end)
-    step_ms = (time.perf_counter() - start) / n_steps * 1e3
-    print(f"behaviour step: {step_ms:.3f} ms (hit rate {policy.hit_rate:.2f}, batch {config.sampled_batch_size})")
-    return build_s, step_ms
+    return (time.perf_counter() - start) / (len(observations) - 1) * 1e3
 
 
 def main() -> None:
     rng = np.random.default_rng(0)
     rate, ratio = bench_solve(rng)
-    build_s, step_ms = bench_build_and_step(rng)
-    print(f"edge_updates_per_s={rate:.4g} ratio_vs_dict={ratio:.1f} build_s_100k={build_s:.3f} step_ms={step_ms:.3f}")
+    build_s, step_ms, coverage_ms = bench_build_and_step(rng)
+    print(
+        f"edge_updates_per_s={rate:.4g} ratio_vs_dict={ratio:.1f} build_s_100k={build_s:.3f} step_ms={step_ms:.3f} "
+        f"step_ms_coverage={coverage_ms:.3f}"
+    )
 
 
 if __name__ == "__main__":

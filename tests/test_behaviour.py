@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -398,3 +399,93 @@ def test_box_policy_support_needs_a_policy_with_densities() -> None:
     )
     with pytest.raises(ValueError, match="with Box actions needs a fallback policy with action_log_density"):
         GraphBehaviourPolicy(g, None, lambda o: np.zeros((len(o), 1), np.float32), rng)
+
+
+# ------------------------------------------------------------------ GraphConfig.graph_acts = "coverage"
+def coverage_graph(transitions: list[tuple[int, int, float, int, bool]]) -> TransitionGraph:
+    return graph_of(transitions, graph_acts="coverage", policy_support=1.0)
+
+
+# s0's other action 0 is bad (Q = −1), so the greedy action is 1 whatever its outcomes.
+BAD = (0, 0, -1.0, 1, True)
+
+
+def test_coverage_a_deterministic_pair_seen_twice_always_acts() -> None:
+    g = coverage_graph([BAD, (0, 1, 1.0, 2, True), (0, 1, 1.0, 2, True)])  # (s0, 1): N = 2, n₁ = 0, c = 1
+    fallback = Proportional(0, [0.95, 0.05])  # π(1|s0) = 0.05 < 1/2: the policy does not support the graph
+    policy = GraphBehaviourPolicy(g, None, fallback, np.random.default_rng(0))
+    actions = policy(obs(*[0] * 200))
+    np.testing.assert_array_equal(actions, [1] * 200)
+    assert (policy.n_graph_steps, policy.n_unsupported_steps, policy.n_vetoed_steps) == (200, 200, 0)
+    assert (policy.n_covered_steps, policy.mean_coverage) == (200, 1.0)
+
+
+@pytest.mark.parametrize(("p_greedy", "graph_acts"), [(0.05, False), (0.5, True)])
+def test_coverage_a_pair_seen_once_acts_only_where_the_policy_supports_it(p_greedy: float, graph_acts: bool) -> None:
+    g = coverage_graph([BAD, (0, 1, 1.0, 2, True)])  # (s0, 1): N = 1, n₁ = 1, c = 0
+    policy = GraphBehaviourPolicy(g, None, Proportional(0, [1 - p_greedy, p_greedy]), np.random.default_rng(0))
+    np.testing.assert_array_equal(policy(obs(*[0] * 100, 9)), [1 if graph_acts else 0] * 100 + [0])  # s9 unknown
+    assert policy.n_graph_steps == (100 if graph_acts else 0)
+    assert policy.n_vetoed_steps == (0 if graph_acts else 100) and policy.mean_coverage == 0.0
+
+
+def test_coverage_a_half_covered_pair_acts_on_half_of_the_unsupported_draws() -> None:
+    # (s0, 1): outcomes s2 twice, s3 once, s4 once: N = 4, n₁ = 2, c = 1 − 2/4 = 0.5; s = 0 (π(1|s0) = 0.05).
+    g = coverage_graph([BAD] + [(0, 1, 1.0, k, True) for k in (2, 2, 3, 4)])
+    np.testing.assert_allclose(g.pair_coverage(np.array([0, 0, 9]), np.array([1, 0, 1])), [0.5, 0.0, np.nan])
+    policy = GraphBehaviourPolicy(g, None, Proportional(0, [0.95, 0.05]), np.random.default_rng(0))
+    n = 4000
+    from_graph = policy(obs(*[0] * n)) == 1
+    # Binomial(4000, 0.5): σ = 31.6; the seeded count lies within 4σ, and each row's draw decides it.
+    assert abs(int(from_graph.sum()) - n // 2) < 4 * 31.6
+    assert policy.n_graph_steps == int(from_graph.sum()) and policy.n_vetoed_steps == n - int(from_graph.sum())
+    assert (policy.n_unsupported_steps, policy.mean_coverage) == (n, 0.5)
+    counters = policy.counters()
+    assert counters["coverage_sum"] == 0.5 * n and counters["n_covered_steps"] == n
+    twin = GraphBehaviourPolicy(g, None, Proportional(0, [0.95, 0.05]), np.random.default_rng(0))
+    twin.add_counters(counters)
+    assert (twin.mean_coverage, twin.n_unsupported_steps) == (0.5, n)
+    # The same seed gives the same draws.
+    again = GraphBehaviourPolicy(g, None, Proportional(0, [0.95, 0.05]), np.random.default_rng(0))
+    np.testing.assert_array_equal(again(obs(*[0] * n)) == 1, from_graph)
+    policy.reset_stats()
+    assert math.isnan(policy.mean_coverage) and policy.n_unsupported_steps == 0
+
+
+def test_coverage_exempts_an_untried_pick_as_a_deliberate_try() -> None:
+    # s0 knows only action 0 (bad, Q = −1 < u = 0); action 1 is known elsewhere, so the graph tries it at s0.
+    g = graph_of([BAD, (5, 1, 0.0, 6, True)], graph_acts="coverage", policy_support=1.0, untried_value=0.0)
+    policy = GraphBehaviourPolicy(g, None, Proportional(0, [0.95, 0.05]), np.random.default_rng(0))
+    np.testing.assert_array_equal(policy(obs(0, 0, 0)), [1, 1, 1])  # c = 1 for an untried pick: no veto
+    assert policy.n_untried_steps == 3 and policy.n_covered_steps == 0 and policy.n_vetoed_steps == 0
+
+
+def test_coverage_with_box_actions_asks_the_policy_for_its_density() -> None:
+    from shiftrl.graph import KBinsEmbedding
+
+    class Dense:
+        """A Box fallback: acts 0.5, and gives every proposed action the log density ``log_density``."""
+
+        def __init__(self, log_density: float) -> None:
+            self.log_density = log_density
+
+        def __call__(self, o: np.ndarray) -> np.ndarray:
+            return np.full((len(o), 1), 0.5, np.float32)
+
+        def action_log_density(self, o: np.ndarray, a: np.ndarray) -> np.ndarray:
+            return np.full(len(o), self.log_density)
+
+    x = np.array([[0.0], [1.0]], dtype=np.float32)
+    acts = np.array([[-1.0], [1.0]], dtype=np.float32)
+    emb, act_emb = KBinsEmbedding(n_bins=2).fit(x), ActionEmbedding(n_bins=2).fit(acts)
+    g = TransitionGraph(GraphConfig(alpha=0.0, graph_acts="coverage", policy_support=1.0), emb, act_emb)
+    keys, akeys = emb.keys(x), act_emb.record(np.array([[-1.0], [-1.0]], dtype=np.float32))
+    g.add_many(keys[:1], akeys[:1], np.array([1.0]), keys[1:], np.array([True]))  # seen once: c = 0
+    g.solve()
+    graph_action = act_emb.decode(akeys[:1])
+    assert float(graph_action[0, 0]) < 0.0  # the graph's action differs from the fallback's 0.5
+    # A uniform choice on [-1, 1] has density 1/2: 0.1 does not support the graph's action, 0.6 does.
+    for log_density, supported in ((np.log(0.1), False), (np.log(0.6), True)):
+        policy = GraphBehaviourPolicy(g, None, Dense(log_density), np.random.default_rng(0))
+        np.testing.assert_array_equal(policy(x[:1]), graph_action if supported else [[0.5]])
+        assert policy.n_graph_steps == int(supported) and policy.n_unsupported_steps == int(not supported)

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from shiftrl.classifiers import ClassifierConfig, DomainClassifier, delta_reward_from_logits
+from shiftrl.classifiers import ClassifierConfig, DomainClassifier, balanced_accuracy_se, delta_reward_from_logits
 from shiftrl.config import field_docs, from_dict, to_dict
 from shiftrl.data import TransitionDataset
 
@@ -244,6 +244,9 @@ def test_diagnostics(trained: tuple[DomainClassifier, dict[str, float]]) -> None
     assert 0.05 * 30_000 < diag["n_holdout_source"] < 0.15 * 30_000
     assert diag["delta_reward_mean_target"] > 0 > diag["delta_reward_mean_source"]
     assert diag["total_steps"] == 2000.0
+    # acc_sa's standard error: positive, and below the binomial bound ½√(¼/n_S + ¼/n_T) of the scored counts.
+    n_s, n_t = (min(diag[f"n_holdout_{d}"], ClassifierConfig().max_eval) for d in ("source", "target"))
+    assert 0.0 < diag["acc_sa_se"] <= 0.5 * (0.25 / n_s + 0.25 / n_t) ** 0.5
 
 
 def test_delta_reward_is_eq14_of_logits_and_clipped(trained: tuple[DomainClassifier, dict[str, float]]) -> None:
@@ -469,3 +472,15 @@ def test_bad_actions_and_spaces() -> None:
         DomainClassifier(2, gym.spaces.MultiBinary(3))
     with pytest.raises(ValueError, match=re.escape("observation_dim: expected a positive int, got 0")):
         DomainClassifier(0, gym.spaces.Discrete(3))
+
+
+def test_balanced_accuracy_se_by_hand() -> None:
+    # ½ √(0.9·0.1/100 + 0.8·0.2/400) = ½ √(0.0009 + 0.0004) = ½ √0.0013
+    assert balanced_accuracy_se([0.9, 0.8], [100, 400]) == pytest.approx(0.5 * 0.0013**0.5, rel=1e-12)
+    assert balanced_accuracy_se([1.0, 0.0], [5, 7]) == 0.0
+    with pytest.raises(ValueError, match="expected an accuracy in"):
+        balanced_accuracy_se([1.2, 0.5], [10, 10])
+    with pytest.raises(ValueError, match="over n >= 1"):
+        balanced_accuracy_se([0.5, 0.5], [10, 0])
+    with pytest.raises(ValueError, match="two domains"):
+        balanced_accuracy_se([0.5], [10])

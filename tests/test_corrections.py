@@ -12,10 +12,12 @@ from shiftrl.corrections import (
     CorrectionConfig,
     clipped_delta_reward,
     correct_delta_reward,
+    median_centred_delta,
     pair_support_mask,
     relative_eta,
     source_filter_mask,
     standardized_delta_reward,
+    sticky_evidence_choice,
     support_gated_delta,
     target_quantile_mask,
     top_fraction_mask,
@@ -216,3 +218,58 @@ def test_support_gated_delta_rejects_bad_masks_and_nan() -> None:
         support_gated_delta(np.zeros(2), np.ones(2))
     with pytest.raises(ValueError, match="delta: value nan at index 1 is not finite"):
         support_gated_delta(np.array([0.0, np.nan]), np.ones(2, bool))
+
+
+# ------------------------------------------------------------------------------- robust choice of the correction
+def test_median_centred_delta_by_hand() -> None:
+    # median of (−6, −5.5, −5.6, 0, −10) is −5.6: the constant penalty goes, the order stays.
+    centred, median = median_centred_delta(np.array([-6.0, -5.5, -5.6, 0.0, -10.0]))
+    assert median == -5.6
+    np.testing.assert_allclose(centred, [-0.4, 0.1, 0.0, 5.6, -4.4], atol=1e-12)
+    assert float(np.median(centred)) == 0.0
+    # Mostly plausible transitions (Δr ≈ 0): the median is 0 and nothing changes.
+    centred, median = median_centred_delta(np.array([0.0, 0.0, -3.0, 0.0]))
+    assert median == 0.0 and centred.tolist() == [0.0, 0.0, -3.0, 0.0]
+    with pytest.raises(ValueError, match="not finite"):
+        median_centred_delta(np.array([0.0, np.nan]))
+
+
+@settings(max_examples=50, deadline=None)
+@given(arrays(np.float64, st.integers(1, 40), elements=st.floats(-10, 10)))
+def test_median_centred_delta_has_median_zero(delta: np.ndarray) -> None:
+    centred, median = median_centred_delta(delta)
+    assert abs(float(np.median(centred))) <= 1e-9 and np.array_equal(np.argsort(centred), np.argsort(delta - median))
+
+
+def test_sticky_choice_does_not_flip_on_an_accuracy_oscillating_around_the_threshold() -> None:
+    # 0.88 / 0.92 around 0.9 with SE 0.01: σ_k² = 0.01² + ½·mean(0.04²) = 0.0001 + 0.0008 -> σ = 0.03 from k = 1;
+    # |acc − 0.9| = 0.02 < 2σ = 0.06, so every iteration keeps the first choice (0.88 < 0.9: eq. 14).
+    acc = np.array([0.88, 0.92, 0.88, 0.92, 0.88])
+    use, sigma = sticky_evidence_choice(acc, np.full(5, 0.01), 0.9)
+    assert use.tolist() == [True] * 5
+    np.testing.assert_allclose(sigma, [0.01, 0.03, 0.03, 0.03, 0.03])
+    use, _ = sticky_evidence_choice(acc[::-1][1:], np.full(4, 0.01), 0.9)  # starts at 0.92: the filter throughout
+    assert use.tolist() == [False] * 4
+
+
+def test_sticky_choice_switches_on_decisive_evidence() -> None:
+    # SE 0: k = 1 has σ = 0 and 0.95 >= 0.9 stays; k = 2: σ² = ½·(0 + 0.25²)/2 = 0.015625, σ = 0.125.
+    acc, se = np.array([0.95, 0.95, 0.70]), np.zeros(3)
+    use, sigma = sticky_evidence_choice(acc, se, 0.9)
+    np.testing.assert_allclose(sigma, [0.0, 0.0, 0.125])
+    assert use.tolist() == [False, False, False]  # |0.70 − 0.9| = 0.2 < 2σ = 0.25: not decisive
+    use, _ = sticky_evidence_choice(acc, se, 0.9, z=1.0)
+    assert use.tolist() == [False, False, True]  # 0.2 > 1σ: decisive, eq. 14
+    # A point estimate on the threshold itself is "not below": the bounded correction, as ByEvidence.
+    assert sticky_evidence_choice(np.array([0.9]), np.array([0.0]), 0.9)[0].tolist() == [False]
+
+
+def test_sticky_choice_rejects_bad_input() -> None:
+    with pytest.raises(ValueError, match="standard_errors: expected 2 values >= 0"):
+        sticky_evidence_choice(np.array([0.9, 0.8]), np.array([0.1]), 0.9)
+    with pytest.raises(ValueError, match="standard_errors: expected 1 values >= 0"):
+        sticky_evidence_choice(np.array([0.9]), np.array([-0.1]), 0.9)
+    with pytest.raises(ValueError, match="z: expected a finite value > 0"):
+        sticky_evidence_choice(np.array([0.9]), np.array([0.0]), 0.9, z=0.0)
+    with pytest.raises(ValueError, match="accuracies: value nan"):
+        sticky_evidence_choice(np.array([np.nan]), np.array([0.0]), 0.9)

@@ -24,6 +24,7 @@ from shiftrl.graph import (
     embedding_from_state_dict,
     empirical_dynamics,
     empirical_dynamics_target_first,
+    good_turing_coverage,
     intrinsic_reward,
     pair_evidence,
     pair_outcomes,
@@ -147,6 +148,50 @@ def test_pair_evidence_by_hand() -> None:
     counts, target = np.array([5, 3, 1, 7]), np.array([0, 2, 0, 7])
     np.testing.assert_array_equal(pair_evidence(counts, target, target_first=True), [5, 2, 1, 7])
     np.testing.assert_array_equal(pair_evidence(counts, target, target_first=False), [5, 3, 1, 7])
+
+
+def test_good_turing_coverage_by_hand() -> None:
+    # N = (2, 1, 4, 10, 3): n₁ = (0, 1, 2, 3, 3) -> 1 − n₁/N = (1, 0, 0.5, 0.7, 0).
+    n, n1 = np.array([2, 1, 4, 10, 3]), np.array([0, 1, 2, 3, 3])
+    np.testing.assert_allclose(good_turing_coverage(n, n1), [1.0, 0.0, 0.5, 0.7, 0.0])
+    assert good_turing_coverage(np.zeros(0, np.int64), np.zeros(0, np.int64)).shape == (0,)
+    with pytest.raises(ValueError, match="pair 1 has N = 2 and n1 = 3"):
+        good_turing_coverage(np.array([1, 2]), np.array([0, 3]))
+    with pytest.raises(ValueError, match="pair 0 has N = 0"):
+        good_turing_coverage(np.array([0]), np.array([0]))
+    with pytest.raises(ValueError, match="expected two"):
+        good_turing_coverage(np.array([1, 2]), np.array([0]))
+
+
+def test_pair_coverage_counts_source_and_target_outcomes_seen_once() -> None:
+    g = TransitionGraph(GraphConfig(), embedding=IdentityEmbedding())
+    # (0, 0): source to 1 three times, target once to 2 -> N = 4, n₁ = 1, c = 0.75.
+    g.add_many(np.zeros(3, np.int64), np.zeros(3, np.int64), np.zeros(3), np.ones(3, np.int64),
+               np.zeros(3, bool), target=False)  # fmt: skip
+    g.add(0, 0, 0.0, 2, False, target=True)
+    # (1, 0): to 2 once and to 2 as a termination once: two outcomes, each seen once -> c = 0.
+    g.add(1, 0, 0.0, 2, False)
+    g.add(1, 0, 0.0, 2, True)
+    got = g.pair_coverage(np.array([0, 1, 0, 7]), np.array([0, 0, 5, 0]))
+    np.testing.assert_allclose(got, [0.75, 0.0, np.nan, np.nan])  # unrecorded pairs: NaN
+    g.add(1, 0, 0.0, 2, True)  # grows with the graph: N = 3, n₁ = 1
+    np.testing.assert_allclose(g.pair_coverage(np.array([1]), np.array([0])), [2 / 3])
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ({"graph_acts": "coverage"}, "GraphConfig.policy_support: expected a value > 0 with graph_acts"),
+        (
+            {"graph_acts": "coverage", "policy_support": 1.0, "policy_support_when": "stochastic"},
+            "GraphConfig.policy_support_when: expected 'always' with graph_acts",
+        ),
+    ],
+)
+def test_coverage_config_needs_the_support_test_always(overrides: dict[str, object], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        GraphConfig(**overrides)  # type: ignore[arg-type]
+    assert GraphConfig(graph_acts="coverage", policy_support=1.0).graph_acts == "coverage"
 
 
 def test_intrinsic_reward_by_hand_on_three_states() -> None:
@@ -785,6 +830,7 @@ def test_add_many_rejects_bad_input() -> None:
         ("policy_support", math.inf),
         ("policy_support", True),
         ("policy_support_when", "never"),
+        ("graph_acts", "sometimes"),
     ],
 )
 def test_config_validation(field: str, value: object) -> None:

@@ -18,6 +18,9 @@ from shiftrl.transfer import (
     DEFER_EVIDENCE,
     METHODS,
     SUPPORT,
+    Collector,
+    DataUse,
+    MethodSpec,
     TransferConfig,
     _TargetSupport,
     compose_training_data,
@@ -391,7 +394,9 @@ def test_one_correction_call_scores_the_source_once_for_the_learner_and_the_grap
     assert counting.calls["prob_target"] == (spec.collector.kind == "graph" or isinstance(spec.correction, Bounded))
 
 
-@pytest.mark.parametrize("method", ["ours-filtered", "darc", "ours-supported-dr", "h2o", "source", "ours-auto"])
+@pytest.mark.parametrize(
+    "method", ["ours-filtered", "darc", "ours-supported-dr", "h2o", "source", "ours-auto", "ours-evidence"]
+)
 def test_run_transfer_calls_the_correction_once_per_iteration(method: str, monkeypatch: pytest.MonkeyPatch) -> None:
     from shiftrl.classifiers import DomainClassifier
 
@@ -464,3 +469,66 @@ def test_ours_auto_run_records_the_choice_from_the_recorded_accuracy() -> None:
     for row in rows:
         assert row["relabel_acc_sa"] == row["classifier_acc_sa"]
         assert row["relabel_eq14"] == float(row["classifier_acc_sa"] < 0.9)
+
+
+# ------------------------------------------------------------------------------------ ours-evidence (issue 34)
+def test_eq14_median_centred_adds_delta_less_its_median() -> None:
+    source, target = tiny(6, 1.0), tiny(2, 5.0)
+    # StubClassifier: Δr = −a with actions 0,1,2,0,1,2: median −1, so Δr − median = 1, 0, −1, 1, 0, −1.
+    spec = MethodSpec(DataUse(True, False), Eq14(centre="median"), Collector())
+    corrector = SourceCorrector(spec.correction, CorrectionConfig(), source, target, GraphConfig())
+    data, info = corrector(StubClassifier()).learner_source(target)  # type: ignore[arg-type]
+    assert data.rewards.tolist() == [2.0, 1.0, 0.0, 2.0, 1.0, 0.0] and info == {"relabel_delta_median": -1.0}
+    with pytest.raises(ValueError, match="centre: unknown choice 'mean'"):
+        Eq14(centre="mean")  # type: ignore[arg-type]
+
+
+def test_ours_evidence_keeps_its_choice_while_the_accuracy_oscillates_within_its_noise() -> None:
+    from shiftrl.correction import RobustEvidence
+
+    source, target = tiny(6, 1.0), tiny(2, 5.0)
+    spec = METHODS["ours-evidence"]
+    assert isinstance(spec.correction, RobustEvidence)
+    corrector = SourceCorrector(spec.correction, CorrectionConfig(), source, target, GraphConfig(embedding="identity"))
+    choices = []
+    for k, acc in enumerate([0.92, 0.92, 0.88, 0.92, 0.88, 0.92]):
+        evidence = {"acc_sa": acc, "acc_sa_se": 0.02, "total_steps": float(k)}
+        if k == 1:  # Algorithm 2's iteration 1 reuses line 4's diagnostics: counted once
+            evidence["total_steps"] = 0.0
+        corrected = corrector(StubClassifier(), evidence)  # type: ignore[arg-type]
+        _, info = corrected.learner_source(target)
+        choices.append(info["relabel_eq14"])
+        assert isinstance(corrected.correction, Bounded) and info["relabel_acc_sa"] == acc
+        assert info["relabel_acc_sa_se"] == 0.02 and info["relabel_delta_median"] == -1.0
+    assert choices == [0.0] * 6 and len(corrector.history) == 5
+    # ByEvidence on the same accuracies flips at every 0.88.
+    flips = SourceCorrector(METHODS["ours-auto"].correction, CorrectionConfig(), source, target, GraphConfig())
+    eq14 = [flips.correction.choose({"acc_sa": a})[1]["relabel_eq14"] for a in (0.92, 0.88, 0.92)]
+    assert eq14 == [0.0, 1.0, 0.0]
+    with pytest.raises(ValueError, match="needs a finite acc_sa_se in every iteration's diagnostics, iteration 0"):
+        fresh = SourceCorrector(spec.correction, CorrectionConfig(), source, target, GraphConfig())
+        fresh(StubClassifier(), {"acc_sa": 0.5})  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="z: expected a finite value > 0"):
+        RobustEvidence(z=-1.0)
+
+
+def test_ours_evidence_runs_and_records_its_evidence_and_its_collection() -> None:
+    cfg = replace(SMOKE.transfer, method="ours-evidence", iterations=2)
+    result = run_transfer(make_source_data(SMOKE, 0), GridWorld("paper:target"), make_target_data(SMOKE, 0), cfg, 0)
+    rows = result.record["iterations"]
+    for row in rows:
+        assert row["relabel_acc_sa"] == row["classifier_acc_sa"] and "classifier_acc_sa_se" not in row
+        assert row["relabel_acc_sa_sigma"] >= row["relabel_acc_sa_se"] > 0 and "relabel_delta_median" in row
+    assert rows[0]["relabel_eq14"] == float(rows[0]["relabel_acc_sa"] < 0.9)
+    for row in rows[1:]:
+        steps = cfg.steps_per_iteration
+        assert row["graph_steps"] == round(row["graph_hit_rate"] * steps)
+        assert 0 <= row["graph_vetoed_steps"] <= row["graph_unsupported_steps"] <= steps
+        assert 0.0 <= row["graph_coverage_mean"] <= 1.0 and 0 < row["graph_coverage_steps"] <= steps
+    # The older methods' records keep their keys: no coverage columns, no SE column.
+    auto = run_transfer(
+        make_source_data(SMOKE, 0), GridWorld("paper:target"), make_target_data(SMOKE, 0),
+        replace(cfg, method="ours-auto", iterations=1), 0,
+    )  # fmt: skip
+    keys = set().union(*(row.keys() for row in auto.record["iterations"]))
+    assert not any(k.startswith(("graph_coverage", "graph_unsupported")) or k.endswith("_se") for k in keys)
