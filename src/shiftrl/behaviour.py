@@ -400,7 +400,7 @@ class GraphBehaviourPolicy:
         self._n_unsupported_steps += int((~supported).sum())
         self._n_vetoed_steps += len(handed)
 
-    # ---------------------------------------------------------------- learning    # ---------------------------------------------------------------- learning
+    # ---------------------------------------------------------------- learning
     def observe(
         self,
         observations: np.ndarray,

@@ -121,8 +121,8 @@ class GraphConfig:
     counts), else 0; the draw is from the behaviour policy's seeded rng. An untried action chosen through
     ``untried_value`` is exempt (``c = 1``), as from ``min_evidence``. Why: ``*_when = "stochastic"`` is one
     flag for the whole graph, and on K-bins of a continuous state some pair always shows two outcomes, so the
-    veto then applies everywhere, also where p̂ is well covered (docs/method.md, "Acting where p̂ covers its
-    outcomes")."""
+    veto then applies everywhere, also where p̂ is well covered (docs/method.md, "A robust choice of the
+    correction, and a graph that acts by its p̂'s coverage")."""
 
     exact_self_loops: bool = False
     """How the incremental updates of eq. 8 (the step's pair, the sampled batch of Algorithm 1 line 23, the
