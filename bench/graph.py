@@ -5,7 +5,7 @@ Figures:
   ~150k edges, and the ratio against a plain Python dict implementation of the same sweep, in the same run;
 * seconds to build a graph from 100k transitions (``from_datasets``: K-bins fit, keys, ``add_many``; no solve);
 * milliseconds per behaviour-policy step (act + add + visited/sampled update, episode sweep every 100 steps), and
-  the same with ``GraphConfig.graph_acts = "coverage"`` (the greedy pair's coverage and the learned policy's
+  the same with ``GraphConfig.policy_support_when = "coverage"`` (the greedy pair's coverage and the learned policy's
   support looked up every step).
 
 Run: ``.venv/bin/python bench/graph.py`` — the last line is ``key=value`` figures.
@@ -127,12 +127,12 @@ def bench_build_and_step(rng: np.random.Generator) -> tuple[float, float, float]
     policy = GraphBehaviourPolicy(g, None, RandomFallback(1), np.random.default_rng(2))
     step_ms = steps_ms(policy, observations)
     print(f"behaviour step: {step_ms:.3f} ms (hit rate {policy.hit_rate:.2f}, batch {config.sampled_batch_size})")
-    covered = replace(config, graph_acts="coverage", policy_support=1.0)
+    covered = replace(config, policy_support=1.0, policy_support_when="coverage")
     g, _ = TransitionGraph.from_datasets(data, None, None, embedding=KBinsEmbedding(6), config=covered)
     policy = GraphBehaviourPolicy(g, None, RandomFallback(1), np.random.default_rng(2))
     coverage_ms = steps_ms(policy, observations)
     print(
-        f"  with graph_acts='coverage': {coverage_ms:.3f} ms (hit rate {policy.hit_rate:.2f}, mean coverage "
+        f"  with policy_support_when='coverage': {coverage_ms:.3f} ms (hit rate {policy.hit_rate:.2f}, mean coverage "
         f"{policy.mean_coverage:.2f}, vetoed {policy.n_vetoed_steps} of {policy.n_steps})"
     )
     return build_s, step_ms, coverage_ms

@@ -401,9 +401,9 @@ def test_box_policy_support_needs_a_policy_with_densities() -> None:
         GraphBehaviourPolicy(g, None, lambda o: np.zeros((len(o), 1), np.float32), rng)
 
 
-# ------------------------------------------------------------------ GraphConfig.graph_acts = "coverage"
+# ------------------------------------------------------------------ GraphConfig.policy_support_when = "coverage"
 def coverage_graph(transitions: list[tuple[int, int, float, int, bool]]) -> TransitionGraph:
-    return graph_of(transitions, graph_acts="coverage", policy_support=1.0)
+    return graph_of(transitions, policy_support=1.0, policy_support_when="coverage")
 
 
 # s0's other action 0 is bad (Q = −1), so the greedy action is 1 whatever its outcomes.
@@ -454,7 +454,7 @@ def test_coverage_a_half_covered_pair_acts_on_half_of_the_unsupported_draws() ->
 
 def test_coverage_exempts_an_untried_pick_as_a_deliberate_try() -> None:
     # s0 knows only action 0 (bad, Q = −1 < u = 0); action 1 is known elsewhere, so the graph tries it at s0.
-    g = graph_of([BAD, (5, 1, 0.0, 6, True)], graph_acts="coverage", policy_support=1.0, untried_value=0.0)
+    g = graph_of([BAD, (5, 1, 0.0, 6, True)], policy_support=1.0, policy_support_when="coverage", untried_value=0.0)
     policy = GraphBehaviourPolicy(g, None, Proportional(0, [0.95, 0.05]), np.random.default_rng(0))
     np.testing.assert_array_equal(policy(obs(0, 0, 0)), [1, 1, 1])  # c = 1 for an untried pick: no veto
     assert policy.n_untried_steps == 3 and policy.n_covered_steps == 0 and policy.n_vetoed_steps == 0
@@ -478,7 +478,7 @@ def test_coverage_with_box_actions_asks_the_policy_for_its_density() -> None:
     x = np.array([[0.0], [1.0]], dtype=np.float32)
     acts = np.array([[-1.0], [1.0]], dtype=np.float32)
     emb, act_emb = KBinsEmbedding(n_bins=2).fit(x), ActionEmbedding(n_bins=2).fit(acts)
-    g = TransitionGraph(GraphConfig(alpha=0.0, graph_acts="coverage", policy_support=1.0), emb, act_emb)
+    g = TransitionGraph(GraphConfig(alpha=0.0, policy_support=1.0, policy_support_when="coverage"), emb, act_emb)
     keys, akeys = emb.keys(x), act_emb.record(np.array([[-1.0], [-1.0]], dtype=np.float32))
     g.add_many(keys[:1], akeys[:1], np.array([1.0]), keys[1:], np.array([True]))  # seen once: c = 0
     g.solve()

@@ -178,20 +178,10 @@ def test_pair_coverage_counts_source_and_target_outcomes_seen_once() -> None:
     np.testing.assert_allclose(g.pair_coverage(np.array([1]), np.array([0])), [2 / 3])
 
 
-@pytest.mark.parametrize(
-    ("overrides", "match"),
-    [
-        ({"graph_acts": "coverage"}, "GraphConfig.policy_support: expected a value > 0 with graph_acts"),
-        (
-            {"graph_acts": "coverage", "policy_support": 1.0, "policy_support_when": "stochastic"},
-            "GraphConfig.policy_support_when: expected 'always' with graph_acts",
-        ),
-    ],
-)
-def test_coverage_config_needs_the_support_test_always(overrides: dict[str, object], match: str) -> None:
-    with pytest.raises(ValueError, match=match):
-        GraphConfig(**overrides)  # type: ignore[arg-type]
-    assert GraphConfig(graph_acts="coverage", policy_support=1.0).graph_acts == "coverage"
+def test_coverage_config_needs_the_support_test() -> None:
+    with pytest.raises(ValueError, match=r"GraphConfig\.policy_support: expected a value > 0 with policy_support_when"):
+        GraphConfig(policy_support_when="coverage")
+    assert GraphConfig(policy_support=1.0, policy_support_when="coverage").policy_support_when == "coverage"
 
 
 def test_intrinsic_reward_by_hand_on_three_states() -> None:
@@ -830,7 +820,6 @@ def test_add_many_rejects_bad_input() -> None:
         ("policy_support", math.inf),
         ("policy_support", True),
         ("policy_support_when", "never"),
-        ("graph_acts", "sometimes"),
     ],
 )
 def test_config_validation(field: str, value: object) -> None:

@@ -170,7 +170,7 @@ class GraphBehaviourPolicy:
         self._n_vetoed_steps = 0
         self._n_graph_steps = 0
         self._n_untried_steps = 0
-        # GraphConfig.graph_acts = "coverage": steps at a recorded greedy pair, their summed coverage, and steps
+        # GraphConfig.policy_support_when = "coverage": steps at a recorded greedy pair, their summed coverage, and steps
         # whose greedy action the learned policy did not support (whatever the draw then decided).
         self._n_covered_steps = 0
         self._coverage_sum = 0.0
@@ -201,26 +201,26 @@ class GraphBehaviourPolicy:
     @property
     def n_vetoed_steps(self) -> int:
         """Steps on which the graph knew the state but the learned policy did not support its greedy action
-        (``GraphConfig.policy_support``), so the learned policy acted; with ``graph_acts = "coverage"``, those on
+        (``GraphConfig.policy_support``), so the learned policy acted; with ``policy_support_when = "coverage"``, those on
         which the draw of probability ``c`` then also went to the learned policy."""
         return self._n_vetoed_steps
 
     @property
     def n_unsupported_steps(self) -> int:
-        """``graph_acts = "coverage"``: steps whose greedy action the learned policy did not support (``s = 0``);
+        """``policy_support_when = "coverage"``: steps whose greedy action the learned policy did not support (``s = 0``);
         of these, :attr:`n_vetoed_steps` went to the learned policy and the rest to the graph (drawn with
         probability ``c``)."""
         return self._n_unsupported_steps
 
     @property
     def n_covered_steps(self) -> int:
-        """``graph_acts = "coverage"``: steps at a known state whose greedy pair is recorded (untried picks are
+        """``policy_support_when = "coverage"``: steps at a known state whose greedy pair is recorded (untried picks are
         not), over which :attr:`mean_coverage` averages."""
         return self._n_covered_steps
 
     @property
     def mean_coverage(self) -> float:
-        """``graph_acts = "coverage"``: mean Good–Turing coverage ``c`` of the greedy pairs over the steps at a
+        """``policy_support_when = "coverage"``: mean Good–Turing coverage ``c`` of the greedy pairs over the steps at a
         recorded greedy pair (NaN before any such step)."""
         return self._coverage_sum / self._n_covered_steps if self._n_covered_steps else math.nan
 
@@ -300,14 +300,14 @@ class GraphBehaviourPolicy:
         if self.graph.config.backup_before_acting and self.config.learn_online:
             self.graph.backup_vertices(keys)  # act on fresh values (GraphConfig.backup_before_acting)
         greedy, found = self.graph.greedy_actions(keys, self.rng)
-        coverage = self.graph.config.graph_acts == "coverage"
-        if coverage and found.any():
+        veto_when = self.graph.config.policy_support_when
+        if veto_when == "coverage" and found.any():
             self._act_by_coverage(obs, keys, greedy, found)
         if (
-            not coverage
-            and self._probabilities is not None
+            self._probabilities is not None
             and found.any()
-            and self.graph.rule_applies(self.graph.config.policy_support_when)
+            and veto_when != "coverage"
+            and self.graph.rule_applies(veto_when)
         ):
             # GraphConfig.policy_support: the learned policy vetoes greedy actions it gives too little probability.
             rows = np.flatnonzero(found)
@@ -318,11 +318,11 @@ class GraphBehaviourPolicy:
             greedy[vetoed] = 0
             self._n_vetoed_steps += len(vetoed)
         if (
-            not coverage
-            and self._log_density is not None
+            self._log_density is not None
             and self.action_embedding is not None
             and found.any()
-            and self.graph.rule_applies(self.graph.config.policy_support_when)
+            and veto_when != "coverage"
+            and self.graph.rule_applies(veto_when)
         ):
             # The same veto for Box actions: the graph's decoded action against the policy's density there.
             rows = np.flatnonzero(found)
@@ -380,7 +380,7 @@ class GraphBehaviourPolicy:
         return policy_supports(np.asarray(self._probabilities(obs)), greedy - self._action_offset, support)
 
     def _act_by_coverage(self, obs: np.ndarray, keys: np.ndarray, greedy: np.ndarray, found: np.ndarray) -> None:
-        """``GraphConfig.graph_acts = "coverage"``: keep each found row with probability ``c + (1 − c)·s``.
+        """``GraphConfig.policy_support_when = "coverage"``: keep each found row with probability ``c + (1 − c)·s``.
 
         ``found`` and ``greedy`` are changed in place (a row handed to the learned policy gets found False). An
         untried pick (no recorded pair) has ``c = 1``: a deliberate try, exempt as from ``min_evidence``.

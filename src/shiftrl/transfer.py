@@ -180,7 +180,7 @@ _THIN_GRAPH: dict[str, Any] = {"min_evidence": DEFER_EVIDENCE}
 _NOISY_GRAPH: dict[str, Any] = {**_THIN_GRAPH, "min_evidence_when": "stochastic"}
 _VETO_GRAPH: dict[str, Any] = {**_NOISY_GRAPH, "policy_support": SUPPORT, "policy_support_when": "stochastic"}
 # Where the graph acts, from each greedy pair's Good–Turing coverage and the learned policy's support of it.
-_COVERAGE_GRAPH: dict[str, Any] = {"graph_acts": "coverage", "policy_support": SUPPORT}
+_COVERAGE_GRAPH: dict[str, Any] = {"policy_support": SUPPORT, "policy_support_when": "coverage"}
 # Box actions only: K-bins of the actions' first 2 principal components, at their quantiles (as the state φ bins
 # its components), instead of K-bins of every action dimension (docs/method.md, "A φ for continuous actions").
 _CONTINUOUS_ACTIONS: dict[str, Any] = {
@@ -238,7 +238,7 @@ METHODS: dict[str, MethodSpec] = {
     "ours-auto": _ours(ByEvidence(), **_VETO_GRAPH, **_CONTINUOUS_ACTIONS),
     # The same two parts made robust to noisy evidence (issue 34): eq. 14 (median-centred) or the bounded
     # correction, switching only on decisive evidence (RobustEvidence); the graph acts with probability
-    # c + (1 − c)·s from its greedy pair's Good–Turing coverage c, with no global switch (GraphConfig.graph_acts).
+    # c + (1 − c)·s from its greedy pair's Good–Turing coverage c, with no global switch (GraphConfig.policy_support_when = "coverage").
     "ours-evidence": _ours(RobustEvidence(), **_COVERAGE_GRAPH, **_CONTINUOUS_ACTIONS),
     # Eq. 14's Δr only where the target data hold (φ(s), a) (docs/method.md, "Δr only where the target identifies
     # it"); darc-supported-dr is the same change to the baseline, so that the two can be compared fairly.
@@ -256,7 +256,7 @@ the greedy actions that policy does not support (``GraphConfig.policy_support``)
 ``h2o`` (:class:`shiftrl.correction.CriticWeights`), ``ours-auto`` (the correction chosen from q_SA's held-out
 accuracy, :class:`shiftrl.correction.ByEvidence`) and ``ours-evidence`` (that choice made robust to noisy evidence,
 :class:`shiftrl.correction.RobustEvidence`, with a graph that acts by its p̂'s coverage,
-``GraphConfig.graph_acts``). Each is a :class:`MethodSpec` of three parts."""
+``GraphConfig.policy_support_when = "coverage"``). Each is a :class:`MethodSpec` of three parts."""
 
 
 @dataclass(frozen=True)
@@ -640,7 +640,7 @@ class _RunLog:
             self.pending["graph_untried_steps"] = policy.n_untried_steps
             if policy.graph.config.policy_support > 0:  # only then: older records stay byte-identical
                 self.pending["graph_vetoed_steps"] = policy.n_vetoed_steps
-            if policy.graph.config.graph_acts == "coverage":  # only then, likewise
+            if policy.graph.config.policy_support_when == "coverage":  # only then, likewise
                 self.pending["graph_steps"] = policy.n_graph_steps
                 self.pending["graph_unsupported_steps"] = policy.n_unsupported_steps
                 self.pending["graph_coverage_steps"] = policy.n_covered_steps

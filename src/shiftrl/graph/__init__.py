@@ -28,7 +28,7 @@ Pure functions, one per equation:
 * :func:`pair_evidence`, :func:`pair_outcomes` — how many transitions and outcomes p̂ of a pair rests on
   (``GraphConfig.min_evidence``);
 * :func:`good_turing_coverage` — the Good–Turing share of a pair's next outcomes that p̂ has already seen
-  (``GraphConfig.graph_acts = "coverage"``);
+  (``GraphConfig.policy_support_when = "coverage"``);
 * :func:`self_loop_backup` — eq. 8 solved exactly for a pair that loops back to its own state
   (``GraphConfig.exact_self_loops``).
 

@@ -103,26 +103,23 @@ class GraphConfig:
     every evidence level, so min_evidence cannot remove it; docs/method.md, "Leaving to the learned policy what it
     does not support"). Value iteration is unchanged; only who acts changes."""
 
-    policy_support_when: Literal["always", "stochastic"] = "always"
+    policy_support_when: Literal["always", "stochastic", "coverage"] = "always"
     """When ``policy_support`` applies: ``"always"`` or, as for ``min_evidence_when``, only while p̂ gives some pair
     two or more outcomes (:meth:`~shiftrl.graph.TransitionGraph.looks_stochastic`). Why ``"stochastic"``: a pair
     with two outcomes is the data's evidence that φ merges situations (or that the world is noisy); where every
     pair has one outcome, the vertex's statistics are the state's own and the graph knows walls the learned policy
-    may not (gridworld, iteration 1)."""
+    may not (gridworld, iteration 1).
 
-    graph_acts: Literal["greedy", "coverage"] = "greedy"
-    """Who acts at a state the graph knows. ``"greedy"`` (the default): the graph's greedy action, subject to
-    ``min_evidence`` and ``policy_support`` as their ``*_when`` fields say (Algorithm 1 as printed when those are
-    off). ``"coverage"``: per step, the graph's greedy pair ``(φ(s), a*)`` acts with probability
-    ``c + (1 − c)·s`` and the learned policy otherwise, where ``c`` is the Good–Turing coverage of the pair's
-    outcomes (:func:`~shiftrl.graph.good_turing_coverage` on its counts N(s, a, s'), source and target) and
-    ``s`` is 1 if the learned policy supports ``a*`` (the ``policy_support`` test, which must be > 0;
-    ``policy_support_when`` must be ``"always"``: the coverage, not a global switch, decides where the test
-    counts), else 0; the draw is from the behaviour policy's seeded rng. An untried action chosen through
-    ``untried_value`` is exempt (``c = 1``), as from ``min_evidence``. Why: ``*_when = "stochastic"`` is one
-    flag for the whole graph, and on K-bins of a continuous state some pair always shows two outcomes, so the
-    veto then applies everywhere, also where p̂ is well covered (docs/method.md, "A robust choice of the
-    correction, and a graph that acts by its p̂'s coverage")."""
+    ``"coverage"``: per step and per greedy pair, in proportion to what its p̂ has not seen. The graph's greedy
+    pair ``(φ(s), a*)`` acts with probability ``c + (1 − c)·s`` and the learned policy otherwise, where ``c`` is the
+    Good–Turing coverage of the pair's outcomes (:func:`~shiftrl.graph.good_turing_coverage` on its counts
+    N(s, a, s'), source and target) and ``s`` is 1 if the learned policy supports ``a*`` (the ``policy_support``
+    test, which must then be > 0), else 0; the draw is from the behaviour policy's seeded rng. An untried action
+    chosen through ``untried_value`` is exempt (``c = 1``), as from ``min_evidence``. Why: ``"stochastic"`` is one
+    flag for the whole graph, and on K-bins of a continuous state some pair always shows two outcomes, so the veto
+    then applies everywhere, also where p̂ is well covered (docs/method.md, "A robust choice of the correction,
+    and a graph that acts by its p̂'s coverage"). A value of this field rather than a new field, so that no
+    committed run's config, and hence no run id, changes."""
 
     exact_self_loops: bool = False
     """How the incremental updates of eq. 8 (the step's pair, the sampled batch of Algorithm 1 line 23, the
@@ -221,8 +218,11 @@ class GraphConfig:
                 and self.policy_support >= 0.0,
                 "a finite value >= 0",
             ),
-            ("policy_support_when", self.policy_support_when in ("always", "stochastic"), "'always' or 'stochastic'"),
-            ("graph_acts", self.graph_acts in ("greedy", "coverage"), "'greedy' or 'coverage'"),
+            (
+                "policy_support_when",
+                self.policy_support_when in ("always", "stochastic", "coverage"),
+                "'always', 'stochastic' or 'coverage'",
+            ),
             ("action_phi", self.action_phi in ("kbins", "pca"), "'kbins' or 'pca'"),
             (
                 "action_phi_components",
@@ -244,15 +244,10 @@ class GraphConfig:
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"GraphConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
-        if self.graph_acts == "coverage" and self.policy_support == 0:
+        if self.policy_support_when == "coverage" and self.policy_support == 0:
             raise ValueError(
-                "GraphConfig.policy_support: expected a value > 0 with graph_acts = 'coverage' (its test is s), "
-                f"got {self.policy_support!r}"
-            )
-        if self.graph_acts == "coverage" and self.policy_support_when != "always":
-            raise ValueError(
-                "GraphConfig.policy_support_when: expected 'always' with graph_acts = 'coverage' (the coverage "
-                f"decides where the test counts), got {self.policy_support_when!r}"
+                "GraphConfig.policy_support: expected a value > 0 with policy_support_when = 'coverage' (its test "
+                f"is s), got {self.policy_support!r}"
             )
         if self.bins_features is not None:
             if len(self.bins_features) == 0 or any(i < 0 for i in self.bins_features):

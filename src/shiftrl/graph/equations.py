@@ -13,7 +13,7 @@
 * :func:`pair_evidence` — how many transitions eq. 6's ``p̂(·|s,a)`` rests on, which the greedy choice of
   Algorithm 1 line 17 may require to be large enough (``GraphConfig.min_evidence``, a departure);
 * :func:`good_turing_coverage` — the Good–Turing estimate of how much of ``p(·|s,a)``'s mass the outcomes seen
-  so far cover, which decides how often the graph acts (``GraphConfig.graph_acts = "coverage"``, a departure).
+  so far cover, which decides how often the graph acts (``GraphConfig.policy_support_when = "coverage"``, a departure).
 
 Arrays are indexed by dense ids: ``edge_sa`` maps an edge to its state-action pair, ``sa_vertex`` a pair to its
 vertex. :class:`shiftrl.graph.TransitionGraph` keeps those arrays and calls these functions.
@@ -143,7 +143,7 @@ def good_turing_coverage(pair_counts: np.ndarray, pair_singletons: np.ndarray) -
     share of the pair's ``N`` transitions whose outcome was seen exactly once; ``c`` is its complement, the
     estimated probability that the next outcome is one p̂ (eq. 6) already has. ``c = 1`` for a pair with a single
     outcome seen twice or more, ``c = 0`` for a pair seen once (or whose every outcome was seen once: on K-bins of
-    a continuous state, a p̂ spread over many cells). ``GraphConfig.graph_acts = "coverage"`` lets the graph act
+    a continuous state, a p̂ spread over many cells). ``GraphConfig.policy_support_when = "coverage"`` lets the graph act
     at a known state with probability ``c + (1 − c)·s`` (``s``: the learned policy supports the graph's action).
 
     Args:

@@ -315,7 +315,7 @@ class TransitionGraph:
         the question is whether the outcomes seen so far cover the next one, and with the target override a
         pair the target tried once keeps the source's evidence of where it leads. Computed on demand from the
         stored edge counts of the asked pairs only (one gather of their edges), so building the graph costs
-        nothing more and only ``graph_acts = "coverage"`` pays.
+        nothing more and only ``policy_support_when = "coverage"`` pays.
         """
         sa = self._lookup_pairs(keys, actions)[2]
         out = np.full(len(sa), np.nan)
