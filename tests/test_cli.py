@@ -414,3 +414,26 @@ def test_rerun_lists_each_differing_field_and_whether_the_scores_agree(
     assert out == "ours-s0-abc.json: every stored value reproduced exactly (final_score=8.3); today's record adds new\n"
     code, out, _ = _rerun_output(tmp_path, monkeypatch, stored, dict(stored))
     assert (code, out) == (0, "ours-s0-abc.json: identical record (final_score=8.3)\n")
+
+
+def test_rerun_ignores_the_stability_key_older_records_lack_but_not_a_changed_value(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rows = [{"eval_return": -50.0}, {"eval_return": 8.3}]
+    stored = {"final_score": 8.3, "collisions": 3, "iterations": rows}
+    fresh = {"final_score": 8.3, "eval_return_last3_std": 29.15, "collisions": 3, "iterations": rows}
+    code, out, err = _rerun_output(tmp_path, monkeypatch, stored, fresh)
+    assert (code, err) == (0, "")
+    assert out.endswith("today's record adds eval_return_last3_std\n")
+    code, out, err = _rerun_output(tmp_path, monkeypatch, stored, {**fresh, "collisions": 4})
+    assert (code, out) == (1, "")
+    assert err.splitlines()[:3] == [
+        "ours-s0-abc.json: records differ in 1 field(s):",
+        "  collisions: stored 3, fresh 4",
+        "  (today's record also adds eval_return_last3_std)",
+    ]
+    # A stored stability that today's code computes differently is a difference, like any stored value.
+    code, _, err = _rerun_output(tmp_path, monkeypatch, {**stored, "eval_return_last3_std": 29.0}, fresh)
+    assert code == 1 and "  eval_return_last3_std: stored 29.0, fresh 29.15" in err.splitlines()
+    code, out, _ = invoke("rerun", "--help")
+    assert code == 0 and "eval_return_last3_std" in out and "not compared" in out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from shiftrl.data.dataset import TransitionDataset
 from shiftrl.evaluation import EvalResult, summarise_episodes, summarise_evaluation
@@ -55,3 +56,19 @@ def test_summarise_evaluation_rounds_to_ten_digits() -> None:
         "mean_length": 20.0,
         "fall_rate": 0.3333333333,
     }
+
+
+def test_last_iterations_std_is_the_population_std_of_the_last_three() -> None:
+    from shiftrl.evaluation import last_iterations_std
+
+    # [0, 2, 4]: mean 2, squared deviations 4, 0, 4 -> variance 8/3 (ddof 0); the 9 before them is left out.
+    assert last_iterations_std([9.0, 0.0, 2.0, 4.0]) == pytest.approx(np.sqrt(8.0 / 3.0), abs=1e-15)
+    assert last_iterations_std([2.0, 4.0]) == 1.0  # fewer than 3: all of them, mean 3
+    assert last_iterations_std([7.0]) == 0.0
+    assert last_iterations_std([1.0, 5.0, 5.0, 5.0]) == 0.0
+    assert last_iterations_std([0.0, 3.0, 1.0], n=2) == 1.0
+    for bad in ([], [1.0, float("nan")]):
+        with pytest.raises(ValueError, match="last_iterations_std"):
+            last_iterations_std(bad)
+    with pytest.raises(ValueError, match=r"^n: expected a positive integer, got 0$"):
+        last_iterations_std([1.0], n=0)

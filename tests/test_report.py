@@ -263,3 +263,40 @@ def test_build_report_without_finished_runs_is_an_error(tmp_path: Path) -> None:
         build_report(tmp_path)
     with pytest.raises(ValueError, match="is not a directory"):
         build_report(tmp_path / "missing")
+
+
+def test_the_stability_column_reads_the_record_or_derives_it_from_older_records_iterations() -> None:
+    older = [  # written before eval_return_last3_std existed: the table derives it from the iterations
+        _record("source", 0, -50.0, 0, [-50.0, -50.0], [0, 0]),
+        _record("ours", 0, 4.0, 3, [-50.0, 0.0, 2.0, 4.0], [0, 1, 1, 1]),  # last 3: std sqrt(8/3) = 1.633
+    ]
+    today = {**_record("darc", 0, 10.0, 2, [0.0, 10.0], [1, 1]), "eval_return_last3_std": 0.5}  # stored: as is
+    table = table_markdown([*older, today], ("final_score", "eval_return_last3_std"))
+    assert table.splitlines()[0] == (
+        "| method | n | final_score (mean [95% CI]) | eval_return_last3_std (mean [95% CI]) |"
+    )
+    assert table.splitlines()[2:] == [
+        "| source | 1 | -50 | 0 |",
+        "| ours | 1 | 4 | 1.633 |",
+        "| darc | 1 | 10 | 0.5000 |",
+    ]
+    # Only a <key>_last3_std is derived, and only from numbers.
+    with pytest.raises(ValueError, match="has no metric 'final_normalised'"):
+        summarize(older, "final_normalised")
+    with pytest.raises(ValueError, match="has no metric 'eval_normalised_last3_std'"):
+        summarize(older, "eval_normalised_last3_std")
+
+
+def test_build_report_of_a_sweep_shows_the_stability_column(tmp_path: Path) -> None:
+    from shiftrl.report import format_ci
+
+    _sweep(tmp_path)  # the fixture's records have no eval_return_last3_std: the column is derived
+    build_report(tmp_path, metrics=("final_score", "eval_return_last3_std"))
+    records = load_records(tmp_path)
+    by_hand = [{**r, "x": float(f"{np.std([it['eval_return'] for it in r['iterations']][-3:]):.10g}")} for r in records]
+    lines = (tmp_path / "table.md").read_text().splitlines()
+    assert "| eval_return_last3_std (mean [95% CI]) |" in lines[4]
+    for row in summarize(by_hand, "x"):
+        assert row["mean"] > 0
+        line = next(x for x in lines if x.startswith(f"| {row['method']} | 3 |"))
+        assert line.endswith(f" | {format_ci(row['mean'], row['ci_low'], row['ci_high'])} |")

@@ -464,3 +464,23 @@ def test_ours_auto_run_records_the_choice_from_the_recorded_accuracy() -> None:
     for row in rows:
         assert row["relabel_acc_sa"] == row["classifier_acc_sa"]
         assert row["relabel_eq14"] == float(row["classifier_acc_sa"] < 0.9)
+
+
+def _log_with_returns(returns: list[float]) -> dict[str, object]:
+    from shiftrl.transfer import _RunLog
+
+    log = _RunLog(TransferConfig(method="source"), 0)
+    log.iterations = [{"iteration": k, "eval_return": r, "eval_crash_rate": 0.0} for k, r in enumerate(returns)]
+    return log.record()
+
+
+def test_the_record_holds_the_std_of_the_last_three_evaluation_returns() -> None:
+    from shiftrl.transfer import STABILITY_KEY
+
+    assert STABILITY_KEY == "eval_return_last3_std"
+    # last 3 of [-50, 6, 8, 10]: mean 8, deviations -2, 0, 2 -> population variance 8/3, std 1.632993161855...
+    record = _log_with_returns([-50.0, 6.0, 8.0, 10.0])
+    assert record[STABILITY_KEY] == 1.632993162  # 10 significant digits, as every record float
+    assert _log_with_returns([-50.0, 8.3])[STABILITY_KEY] == 29.15  # fewer than 3: both, mean -20.85
+    assert _log_with_returns([4.0])[STABILITY_KEY] == 0.0
+    assert _log_with_returns([1.0, 3.0, 3.0, 3.0])[STABILITY_KEY] == 0.0

@@ -599,7 +599,9 @@ def rerun(
     """Run one (method, seed) of a sweep again from its run file and check the record is byte-identical.
 
     The config and seed come from the file itself (not from today's presets), so the records committed under
-    docs/runs/ stay checkable. Exit status 0: identical; 1: the records differ (every differing field is listed
+    docs/runs/ stay checkable. Keys that only today's record has (metrics added since the stored one was written,
+    e.g. eval_return_last3_std) are listed, not compared; every key the stored record has must come back byte for
+    byte. Exit status 0: identical, or only added keys; 1: the records differ (every differing field is listed
     with its stored and fresh values, and whether the scores — final_score, each iteration's eval_return — agree).
     """
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -13,9 +13,12 @@ from shiftrl.data.collect import Policy
 from shiftrl.data.dataset import TransitionDataset
 
 __all__ = [
+    "LAST_ITERATIONS",
+    "LAST_STD_SUFFIX",
     "EvalResult",
     "ParallelEvaluator",
     "evaluate",
+    "last_iterations_std",
     "longest_run",
     "per_thousand",
     "record_float",
@@ -87,6 +90,31 @@ def longest_run(flags: np.ndarray, episode_ids: np.ndarray) -> int:
     breaks = np.where(~f, idx, np.where(new_episode, idx - 1, -1))
     start = np.maximum.accumulate(breaks)
     return int(np.max(np.where(f, idx - start, 0)))
+
+
+LAST_ITERATIONS = 3
+"""How many last iterations :func:`last_iterations_std` spreads over (the record's ``eval_return_last3_std``)."""
+
+LAST_STD_SUFFIX = f"_last{LAST_ITERATIONS}_std"
+"""A record key ``<y>_last3_std`` holds :func:`last_iterations_std` of its iterations' ``<y>`` values (a report
+derives it from ``iterations`` where a record predates the key)."""
+
+
+def last_iterations_std(values: Sequence[float], n: int = LAST_ITERATIONS) -> float:
+    """Population standard deviation (``np.std``, ddof 0) of the last ``min(n, len(values))`` of ``values``.
+
+    The stability of a run: applied to its per-iteration evaluation returns it says how far the final score could
+    have moved had the run stopped an iteration earlier or later (0 for a run whose last returns agree, and for a
+    run of one iteration).
+    """
+    if n < 1:
+        raise ValueError(f"n: expected a positive integer, got {n}")
+    if len(values) == 0:
+        raise ValueError("last_iterations_std: expected at least one value, got none")
+    tail = np.asarray(values[-n:], dtype=np.float64)
+    if not np.isfinite(tail).all():
+        raise ValueError(f"last_iterations_std: expected finite values, got {tail.tolist()}")
+    return float(np.std(tail))
 
 
 def per_thousand(count: int, steps: int) -> float:

@@ -7,7 +7,9 @@ a CSV of the same stem beside it). Figures use matplotlib's Agg canvas directly 
 Run records follow design.md: ``method, seed, final_score, collisions, target_interactions`` and
 ``iterations`` — a list of dicts with ``iteration, target_interactions, eval_return, collisions``
 (experiments may add keys such as ``optimal_score`` or ``eval_crash_rate``). Any numeric key can be a
-table metric or a curve; a curve key ``<k>_cumulative`` that a record lacks is the running sum of ``<k>``.
+table metric or a curve; a curve key ``<k>_cumulative`` that a record lacks is the running sum of ``<k>``, and a
+table metric ``<k>_last3_std`` that a record lacks (one written before the key existed) is the std of ``<k>`` over
+its last 3 iterations (:func:`shiftrl.evaluation.last_iterations_std`), as today's records store it.
 
 The experiments add their own figures with :func:`plot_curves` or through ``build_report(extra=...)``.
 """
@@ -28,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from shiftrl._io import atomic_write_bytes, atomic_write_text
+from shiftrl.evaluation import LAST_STD_SUFFIX, last_iterations_std, record_float
 
 __all__ = [
     "RUN_FILE_FORMAT",
@@ -194,8 +197,28 @@ def methods_in_order(records: Iterable[Mapping[str, Any]], methods: Sequence[str
     return [m for m in methods if m in seen] + [m for m in seen if m not in methods]
 
 
+def _derived_stability(rec: Mapping[str, Any], metric: str) -> float | None:
+    """``<y>_last3_std`` of a record that predates the key, from its iterations' ``<y>`` (None: not derivable).
+
+    The same function on the same recorded values as :mod:`shiftrl.transfer` uses, so a derived value equals
+    the one today's code would have stored."""
+    if not metric.endswith(LAST_STD_SUFFIX) or not isinstance(rec.get("iterations"), list):
+        return None
+    y = metric.removesuffix(LAST_STD_SUFFIX)
+    values: list[float] = []
+    for row in rec["iterations"]:
+        v = row.get(y) if isinstance(row, Mapping) else None
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return None
+        values.append(float(v))
+    return record_float(last_iterations_std(values)) if values else None
+
+
 def _metric_value(rec: Mapping[str, Any], metric: str, index: int) -> float:
     if metric not in rec:
+        derived = _derived_stability(rec, metric)
+        if derived is not None:
+            return derived
         raise ValueError(f"record {index} (run {rec.get('run_id', '?')}) has no metric {metric!r}")
     value = rec[metric]
     if isinstance(value, bool) or not isinstance(value, (int, float)):

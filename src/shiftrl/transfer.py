@@ -3,6 +3,14 @@
 ``run_transfer`` is the library entry point: give it source data, a target environment (id or instance),
 initial target data and a :class:`TransferConfig`; it returns a :class:`TransferResult` whose ``record`` is the
 JSON-able run record of design.md and whose ``learner`` is the trained target policy.
+
+The record: ``method``, ``seed``, ``final_score`` (the last iteration's ``eval_return``),
+``eval_return_last3_std`` (the stability: population std of ``eval_return`` over the last 3 iterations, fewer if
+the run has fewer — 0 says the final score would have been the same an iteration or two earlier),
+``final_crash_rate``, ``collisions`` and the safety of collection (``collisions_per_1k_steps``,
+``longest_collision_run``, ``worst_collisions_per_1k_steps``), ``target_interactions`` and ``iterations``, one row
+per evaluation (iteration 0 is the policy trained on the initial data). The experiments add their own keys
+(MuJoCo: ``final_normalised``, ``eval_normalised_last3_std`` and ``eval_normalised`` per row).
 """
 
 from __future__ import annotations
@@ -37,7 +45,7 @@ from shiftrl.correction import (
 from shiftrl.corrections import CorrectionConfig
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
-from shiftrl.evaluation import evaluate, longest_run, per_thousand, record_float
+from shiftrl.evaluation import LAST_STD_SUFFIX, evaluate, last_iterations_std, longest_run, per_thousand, record_float
 from shiftrl.graph import SAFE_COLLECTION, ActionEmbedding, Embedding, GraphConfig, TransitionGraph
 from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
 
@@ -48,6 +56,7 @@ __all__ = [
     "METHODS",
     "METHOD_INFO",
     "RECOMMENDED",
+    "STABILITY_KEY",
     "SUPPORT",
     "Collector",
     "DataUse",
@@ -64,6 +73,11 @@ __all__ = [
     "run_transfer",
     "target_support",
 ]
+
+
+STABILITY_KEY = "eval_return" + LAST_STD_SUFFIX
+"""The run record's stability: the population std of ``eval_return`` over the last 3 iterations (fewer if the run
+has fewer; :func:`shiftrl.evaluation.last_iterations_std`)."""
 
 
 @dataclass(frozen=True)
@@ -675,6 +689,7 @@ class _RunLog:
             "method": self.config.method,
             "seed": self.seed,
             "final_score": last["eval_return"],
+            STABILITY_KEY: record_float(last_iterations_std([row["eval_return"] for row in self.iterations])),
             "final_crash_rate": last["eval_crash_rate"],
             "collisions": self.collisions_total,
             "collisions_per_1k_steps": record_float(per_thousand(self.collisions_total, self.interactions)),

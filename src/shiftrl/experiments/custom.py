@@ -28,7 +28,7 @@ from shiftrl.data import RandomPolicy, TransitionDataset, collect
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.learners import AWACConfig
-from shiftrl.transfer import TransferConfig, check_policy_support, run_transfer
+from shiftrl.transfer import STABILITY_KEY, TransferConfig, check_policy_support, run_transfer
 
 __all__ = [
     "EXPERIMENT",
@@ -297,7 +297,7 @@ def report(out: Path) -> dict[str, Path]:
 
     return build_report(
         out,
-        metrics=("final_score", "collisions"),
+        metrics=("final_score", STABILITY_KEY, "collisions"),
         figures=(CurveFigure(name="curves", x="iteration", ys=("eval_return", "collisions_cumulative")),),
         title="Transfer (your data)",
     )

@@ -44,7 +44,7 @@ from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.graph import SAFE_COLLECTION, GraphConfig
 from shiftrl.learners import AWACConfig, IQLConfig
-from shiftrl.transfer import TransferConfig, check_policy_support, run_transfer
+from shiftrl.transfer import STABILITY_KEY, TransferConfig, check_policy_support, run_transfer
 
 __all__ = [
     "EXPERIMENT",
@@ -351,12 +351,14 @@ PRESETS: dict[str, GridworldConfig] = {
 # -------------------------------------------------------------------------------------------------- report
 SAFETY_METRICS: tuple[str, ...] = (
     "final_score",
+    STABILITY_KEY,
     "collisions",
     "longest_collision_run",
     "worst_collisions_per_1k_steps",
 )
-"""Record metrics of the gridworld table: Table 1's two, then the safety of collection (issue 14) — the longest
-run of consecutive collisions within one episode and the worst iteration's collisions per 1,000 steps."""
+"""Record metrics of the gridworld table: Table 1's two (the score followed by its std over the last 3 iterations,
+the run's stability), then the safety of collection (issue 14) — the longest run of consecutive collisions within
+one episode and the worst iteration's collisions per 1,000 steps."""
 
 
 def plot_trajectories(records: list[dict[str, Any]], out: Path) -> dict[str, Path]:

@@ -47,7 +47,7 @@ from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
 from shiftrl.graph import BinsStrategy, GraphConfig, KBinsEmbedding
 from shiftrl.learners import AWACConfig, SACConfig, train_online
-from shiftrl.transfer import TransferConfig, check_policy_support, run_transfer
+from shiftrl.transfer import STABILITY_KEY, TransferConfig, check_policy_support, run_transfer
 
 __all__ = [
     "CACHE_ENV",
@@ -524,7 +524,7 @@ def _table_metrics(records: list[dict[str, Any]]) -> tuple[str, ...]:
     # Records written before the safety metrics existed (docs/runs/highway_quick_*) lack them: show the columns
     # only when every record of the sweep has them, rather than refusing to rebuild an old table.
     safety = tuple(m for m in SAFETY_METRICS if all(m in r for r in records))
-    return ("final_score", "final_crash_rate", "collisions", *safety)
+    return ("final_score", STABILITY_KEY, "final_crash_rate", "collisions", *safety)
 
 
 def report(out: Path) -> dict[str, Path]:

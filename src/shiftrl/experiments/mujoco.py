@@ -46,7 +46,14 @@ from shiftrl.classifiers import ClassifierConfig
 from shiftrl.config import config_id, to_dict
 from shiftrl.data import RandomPolicy, TransitionDataset, collect
 from shiftrl.envs.mujoco import FALL_KEY, MUJOCO_ENV_ID, MuJoCoShift, check_mujoco_id
-from shiftrl.evaluation import evaluate, record_float, summarise_episodes, summarise_evaluation
+from shiftrl.evaluation import (
+    LAST_STD_SUFFIX,
+    evaluate,
+    last_iterations_std,
+    record_float,
+    summarise_episodes,
+    summarise_evaluation,
+)
 from shiftrl.experiments.cache import cache_root, cached_dataset, cached_meta, file_lock, one_torch_thread
 from shiftrl.experiments.runner import ProgressCallback
 from shiftrl.experiments.sweeps import Experiment, run_experiment
@@ -57,6 +64,7 @@ from shiftrl.transfer import TransferConfig, check_policy_support, run_transfer
 __all__ = [
     "D4RL_REFERENCES",
     "EXPERIMENT",
+    "NORMALISED_STABILITY_KEY",
     "PRESETS",
     "MuJoCoConfig",
     "SACRunConfig",
@@ -88,6 +96,10 @@ _CACHE_FORMAT = 1
 
 def _task(env_id: str) -> str:
     return env_id.split("-", 1)[0]
+
+
+NORMALISED_STABILITY_KEY = "eval_normalised" + LAST_STD_SUFFIX
+"""The record's normalised stability: ``eval_return_last3_std`` on D4RL's scale, of the rows' ``eval_normalised``."""
 
 
 def d4rl_normalised(env_id: str, value: float) -> float:
@@ -461,8 +473,8 @@ def run_mujoco(
 ) -> dict[str, Any]:
     """One (method, seed) run: the seed's (cached) source data and random target data, then Algorithm 2.
 
-    The record adds to Algorithm 2's: ``final_normalised`` (D4RL-normalised final return) and
-    ``eval_normalised`` per iteration, ``falls`` (= ``collisions``), ``source_env_return`` (the final policy in
+    The record adds to Algorithm 2's: ``final_normalised`` (D4RL-normalised final return),
+    ``eval_normalised_last3_std`` (its stability, as ``eval_return_last3_std``) and ``eval_normalised`` per iteration, ``falls`` (= ``collisions``), ``source_env_return`` (the final policy in
     the source env), the source data's statistics, the references, eq. 14's Δr on the source data
     (``correction``), and for graph collectors the mean ``graph_hit_rate`` and the states the graph holds.
     With ``artifacts`` (the runner's dict), the final policy goes in ``artifacts["policy.pt"]``.
@@ -484,6 +496,9 @@ def run_mujoco(
         )
     record = result.record
     record["final_normalised"] = record_float(d4rl_normalised(config.env_id, record["final_score"]))
+    record[NORMALISED_STABILITY_KEY] = record_float(
+        last_iterations_std([row["eval_normalised"] for row in record["iterations"]])
+    )
     record["falls"] = record["collisions"]
     hits = [row["graph_hit_rate"] for row in record["iterations"] if "graph_hit_rate" in row]
     if hits:
@@ -634,13 +649,15 @@ def _dataset_rows(records: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
 
 TABLE_METRICS: tuple[str, ...] = (
     "final_normalised",
+    NORMALISED_STABILITY_KEY,
     "final_score",
     "falls",
     "longest_collision_run",
     "source_env_normalised",
 )
-"""The table's columns: final return (D4RL-normalised and raw) in the target, falls while collecting (and their
-longest run within one episode), and the final policy's normalised return in the source env."""
+"""The table's columns: final return (D4RL-normalised, its std over the last 3 iterations, and raw) in the
+target, falls while collecting (and their longest run within one episode), and the final policy's normalised
+return in the source env."""
 
 
 def _method_section(records: list[dict[str, Any]], out: Path) -> dict[str, Path]:
