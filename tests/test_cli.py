@@ -39,7 +39,9 @@ def test_gridworld_help_names_the_contract() -> None:
 
 
 def test_main_and_recommended_methods_are_registered_and_described() -> None:
-    assert 0 < len(MAIN_METHODS) <= 6 and len(set(MAIN_METHODS)) == len(MAIN_METHODS)
+    assert 0 < len(MAIN_METHODS) <= 7 and len(set(MAIN_METHODS)) == len(MAIN_METHODS)
+    assert "bc" in MAIN_METHODS and METHODS["bc"].fit == "cloning"  # the free baseline
+    assert {m for m, spec in METHODS.items() if spec.fit != "offline-rl"} == {"bc"}
     assert MAIN_METHODS[:4] == ("source", "target", "darc", "ours") and MAIN_METHODS[-1] == RECOMMENDED
     assert all(m in METHODS for m in MAIN_METHODS)
     assert list(METHOD_INFO) == list(METHODS)  # every method has its line, in the registry's order

@@ -15,7 +15,8 @@ RECOMMENDED = "ours-auto"
 chooses it") on every benchmark's development tasks: ``shiftrl report docs/runs/recommended`` applies the rule to
 the committed records (docs/results.md, "The recommended method"). Changing it is this one line."""
 
-MAIN_METHODS: tuple[str, ...] = tuple(dict.fromkeys(("source", "target", "darc", "ours", "h2o", RECOMMENDED)))
-"""The methods ``shiftrl methods`` and every run verb's ``--methods`` help name (at most 6): the paper's
-comparison — source, target, darc and ours as printed — the added published baseline h2o, then
-:data:`RECOMMENDED` (once, whatever it is)."""
+MAIN_METHODS: tuple[str, ...] = tuple(dict.fromkeys(("source", "target", "darc", "ours", "h2o", "bc", RECOMMENDED)))
+"""The methods ``shiftrl methods`` and every run verb's ``--methods`` help name (at most 7): the paper's
+comparison — source, target, darc and ours as printed — the added published baseline h2o, the free baseline bc
+(behaviour cloning of the source data: what a user has from the source data alone), then :data:`RECOMMENDED`
+(once, whatever it is)."""

@@ -36,6 +36,8 @@ from shiftrl.config import from_dict, to_dict
 from shiftrl.learners import (
     AWACConfig,
     AWACLearner,
+    BCConfig,
+    BCLearner,
     IQLConfig,
     IQLLearner,
     LearnerBase,
@@ -64,6 +66,7 @@ POLICY_SUFFIX = ".policy.pt"
 _LEARNERS: dict[str, tuple[type[LearnerBase], type]] = {
     "awac": (AWACLearner, AWACConfig),
     "iql": (IQLLearner, IQLConfig),
+    "bc": (BCLearner, BCConfig),
     "sac": (SACLearner, SACConfig),
 }
 
@@ -158,7 +161,7 @@ def policy_bytes(
     ``env_kwargs`` must be JSON-able.
     """
     if not isinstance(learner, LearnerBase) or learner.algorithm not in _LEARNERS:
-        raise TypeError(f"policy_bytes: expected an AWAC, IQL or SAC learner, got {type(learner).__name__}")
+        raise TypeError(f"policy_bytes: expected an AWAC, IQL, BC or SAC learner, got {type(learner).__name__}")
     obs_header, obs_tensors = _space_header(learner.observation_space, "observation_space")
     act_header, act_tensors = _space_header(learner.action_space, "action_space")
     header = {
@@ -253,7 +256,7 @@ class SavedPolicy:
 def load_policy(path: str | os.PathLike[str], *, algorithm: str | None = None) -> SavedPolicy:
     """Read a policy file written by :func:`save_policy` (or by a sweep, ``runs/<run_id>.policy.pt``).
 
-    ``algorithm`` (``"awac"``, ``"iql"``, ``"sac"``), when given, must be the file's learner. A missing,
+    ``algorithm`` (``"awac"``, ``"iql"``, ``"bc"``, ``"sac"``), when given, must be the file's learner. A missing,
     truncated or foreign file, or one of another learner, raises :class:`PolicyFileError` with one line that
     names the file and what is wrong.
     """

@@ -18,7 +18,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal, get_args
 
 import gymnasium as gym
 import numpy as np
@@ -47,7 +47,7 @@ from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
 from shiftrl.evaluation import LAST_STD_SUFFIX, evaluate, last_iterations_std, longest_run, per_thousand, record_float
 from shiftrl.graph import SAFE_COLLECTION, ActionEmbedding, Embedding, GraphConfig, TransitionGraph
-from shiftrl.learners import AWACConfig, IQLConfig, OfflineLearner, make_learner
+from shiftrl.learners import AWACConfig, BCConfig, BCLearner, IQLConfig, OfflineLearner, make_learner
 
 __all__ = [
     "DEFER_EVIDENCE",
@@ -60,6 +60,7 @@ __all__ = [
     "SUPPORT",
     "Collector",
     "DataUse",
+    "Fit",
     "GraphCollector",
     "MethodInfo",
     "MethodSpec",
@@ -69,6 +70,7 @@ __all__ = [
     "check_policy_support",
     "compose_training_data",
     "correct_source",
+    "make_method_learner",
     "relabel_source",
     "run_transfer",
     "target_support",
@@ -131,10 +133,20 @@ class GraphCollector(Collector):
         return replace(base, **dict(self.overrides)) if self.overrides else base
 
 
+Fit = Literal["offline-rl", "cloning"]
+"""How a method's learner fits its data: ``"offline-rl"`` — the configured offline learner (``TransferConfig.learner``,
+AWAC or IQL: rewards, a critic, advantage weights); ``"cloning"`` — behaviour cloning
+(:class:`shiftrl.learners.BCLearner`: maximum likelihood of the data actions, every weight 1, no critic) with the
+configured learner's actor settings (:meth:`shiftrl.learners.BCConfig.of`)."""
+
+
 @dataclass(frozen=True)
 class MethodSpec:
     """A method as a composition of parts: which data the learner uses, how the classifiers correct the source
-    (for the learner and for the graph's η), and who collects in the target."""
+    (for the learner and for the graph's η), who collects in the target, and how the learner fits.
+
+    Only the method's name enters a run's config (``TransferConfig.method``), so a part added here changes no
+    existing run id."""
 
     data: DataUse
     """Source and/or target data for the learner."""
@@ -142,6 +154,12 @@ class MethodSpec:
     """The use of the classifiers (:mod:`shiftrl.correction`), called once per Algorithm 2 iteration."""
     collector: Collector
     """:class:`Collector` (none), :class:`PolicyCollector` or :class:`GraphCollector`."""
+    fit: Fit = "offline-rl"
+    """:data:`Fit`: the configured offline learner (every method but ``bc``) or behaviour cloning."""
+
+    def __post_init__(self) -> None:
+        if self.fit not in get_args(Fit):
+            raise ValueError(f"fit: expected one of {', '.join(get_args(Fit))}, got {self.fit!r}")
 
     @property
     def use_source(self) -> bool:
@@ -251,6 +269,8 @@ METHODS: dict[str, MethodSpec] = {
     # it"); darc-supported-dr is the same change to the baseline, so that the two can be compared fairly.
     "ours-supported-dr": _ours(Eq14(support="target-pairs")),
     "darc-supported-dr": _darc(Eq14(support="target-pairs")),
+    # Behaviour cloning of the source data: what a user has before any transfer (no reward, critic or target data).
+    "bc": MethodSpec(_SOURCE, RawRewards(), Collector(), fit="cloning"),
 }
 """The methods of §5 (Source, Target, DARC, Ours), three ablations of ours, and ``ours-filtered`` — ours with the
 bounded corrections of :mod:`shiftrl.corrections` — with its ablations (each removes or replaces one part;
@@ -260,7 +280,8 @@ leaves thinly evidenced greedy choices to the learned policy (``GraphConfig.min_
 (``GraphConfig.min_evidence_when``), and ``ours-filtered-supported``, which then also leaves to the learned policy
 the greedy actions that policy does not support (``GraphConfig.policy_support``), ``ours-supported-dr`` /
 ``darc-supported-dr``, which add eq. 14's Δr only where the target data hold the pair (``Eq14.support``), and
-``h2o`` (:class:`shiftrl.correction.CriticWeights`). Each is a :class:`MethodSpec` of three parts."""
+``h2o`` (:class:`shiftrl.correction.CriticWeights`), and ``bc``, behaviour cloning of the source data. Each is a
+:class:`MethodSpec` of four parts."""
 
 
 @dataclass(frozen=True)
@@ -283,6 +304,7 @@ _DEFER = "ours-filtered whose graph leaves some choices to the learned policy"
 _EVIDENCE = "The correction chosen from the classifiers' evidence"
 _GATED = "This project's Δr only where the target data identify it"
 _PUBLISHED = "Published off-dynamics baselines added to the comparison"
+_FREE = "The free baseline: the source data alone"
 
 
 def _here(section: str) -> str:
@@ -334,6 +356,7 @@ METHOD_INFO: dict[str, MethodInfo] = {
     ),
     "ours-supported-dr": MethodInfo(_GATED, "ours adding Δr only where the target data hold (φ(s), a)", _WHERE),
     "darc-supported-dr": MethodInfo(_GATED, "darc adding Δr only where the target data hold (φ(s), a)", _WHERE),
+    "bc": MethodInfo(_FREE, "behaviour cloning of the source actions; collects nothing", "standard baseline"),
 }
 """One line per method of :data:`METHODS`, in its order, for ``shiftrl methods`` (a new method needs one here)."""
 
@@ -343,7 +366,7 @@ class TransferConfig:
     """Budgets and parts of one Algorithm 2 run. Every method of a comparison uses the same values."""
 
     method: str = "ours"
-    """One of: source, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod,
+    """One of: source, bc, target, darc, ours, ours-no-intrinsic, ours-no-filter, ours-no-reward-mod,
     ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus, ours-filtered,
     ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
     ours-filtered-absolute-eta, darc-filtered, ours-filtered-defer, ours-filtered-defer-stochastic,
@@ -471,6 +494,16 @@ def _training_data(
     return TransitionDataset.concat_all(parts), info
 
 
+def make_method_learner(
+    config: TransferConfig, observation_space: gym.spaces.Space[Any], action_space: gym.spaces.Space[Any], seed: int
+) -> OfflineLearner:
+    """The learner of ``config``'s method: the configured offline learner, or for a cloning method (``bc``)
+    behaviour cloning with that learner's actor settings (network, learning rate, batch size)."""
+    if config.spec.fit == "cloning":
+        return BCLearner(observation_space, action_space, BCConfig.of(config.learner_config), seed)
+    return make_learner(config.learner, observation_space, action_space, config.learner_config, seed=seed)
+
+
 def _make_env(env: gym.Env[Any, Any] | gym.vector.VectorEnv[Any, Any, Any] | EnvPool | str) -> Any:
     return gym.make(env) if isinstance(env, str) else env
 
@@ -532,7 +565,7 @@ def run_transfer(
     spec, rng, clock = config.spec, np.random.default_rng(seed), _Clock()
     env, eval_env_ = _make_env(target_env), _make_env(eval_env if eval_env is not None else target_env)
     obs_space, act_space = _spaces(env)
-    learner = make_learner(config.learner, obs_space, act_space, config.learner_config, seed=seed)
+    learner = make_method_learner(config, obs_space, act_space, seed)
     n_obs = int(np.prod(source.obs_shape))
     classifier = DomainClassifier(n_obs, act_space, config.classifier, seed=seed) if spec.needs_classifier else None
     check_policy_support(config, act_space)

@@ -1,4 +1,5 @@
-"""Offline and online learners: AWAC (the paper's), IQL (a second offline method) and SAC (source data).
+"""Offline and online learners: AWAC (the paper's), IQL (a second offline method), behaviour cloning (method
+``bc``'s, :class:`BCLearner`) and SAC (source data).
 
 Algorithm 2 line 7 updates the policy "with any offline RL method": :func:`make_learner` builds one by name from
 the environment's spaces (discrete or continuous variant chosen from ``action_space``); every learner follows the
@@ -13,6 +14,7 @@ from typing import Any
 import gymnasium as gym
 
 from shiftrl.learners.awac import AWACConfig, AWACLearner
+from shiftrl.learners.bc import BCConfig, BCLearner
 from shiftrl.learners.common import Batch, LearnerBase, OfflineLearner, TensorData
 from shiftrl.learners.iql import IQLConfig, IQLLearner
 from shiftrl.learners.sac import SACConfig, SACLearner, train_online
@@ -22,6 +24,8 @@ __all__ = [
     "LEARNERS",
     "AWACConfig",
     "AWACLearner",
+    "BCConfig",
+    "BCLearner",
     "Batch",
     "IQLConfig",
     "IQLLearner",
@@ -35,7 +39,8 @@ __all__ = [
 ]
 
 LEARNERS: dict[str, type[LearnerBase]] = {"awac": AWACLearner, "iql": IQLLearner}
-"""Offline learners selectable by name (the transfer pipeline's ``learner`` choice)."""
+"""Offline learners selectable by name (the transfer pipeline's ``learner`` choice). :class:`BCLearner` is not
+one: it is method ``bc``'s, built from the selected learner's actor settings (:meth:`BCConfig.of`)."""
 
 CONFIGS: dict[str, type] = {"awac": AWACConfig, "iql": IQLConfig}
 """The config class of each entry of :data:`LEARNERS`."""
