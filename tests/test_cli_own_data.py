@@ -144,11 +144,17 @@ def test_gridworld_frames_show_the_path_walked_so_far() -> None:
 def test_transfer_with_box_actions(data: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "pend"
     code, _, err = invoke("transfer", "--source", data["pendulum"], "--target-env", "Pendulum-v1", "--initial-steps",
-                          "200", "--methods", "darc", "--preset", "smoke", "--out", out, "--backend", "inline", "-q")  # fmt: skip
+                          "200", "--methods", "darc,bc", "--preset", "smoke", "--out", out, "--backend", "inline", "-q")  # fmt: skip
     assert code == 0, err
     config = json.loads((out / "config.json").read_text())["sweep"]["config"]
     assert config["transfer"]["graph"]["embedding"] == "kbins" and config["transfer"]["collision_key"] == ""
     code, text, err = invoke("evaluate", _policy(out, "darc"), "--episodes", "2", "--json")
+    assert code == 0, err
+    assert json.loads(text)["episode_length"]["mean"] == 200
+    # bc, the free baseline, clones the source's Box actions with the same learner budget and collects nothing.
+    bc = next(r for r in json.loads((out / "results.json").read_text()) if r["method"] == "bc")
+    assert bc["target_interactions"] == 0 and "learner_log_std_mean" in bc["iterations"][-1]
+    code, text, err = invoke("evaluate", _policy(out, "bc"), "--episodes", "2", "--json")
     assert code == 0, err
     assert json.loads(text)["episode_length"]["mean"] == 200
 

@@ -293,3 +293,20 @@ def test_domains_config() -> None:
     }
     with pytest.raises(ValueError, match="domain: expected 'expressway' or 'cityway', got 'road'"):
         d.env_config("road")
+
+
+def test_bc_runs_on_the_smoke_preset_and_collects_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(hw.CACHE_ENV, str(tmp_path / "cache"))
+    out = tmp_path / "out"
+    args = ["highway", "--preset", "smoke", "--methods", "bc", "--seeds", "0", "--out", str(out), "--backend", "inline"]
+    res = CliRunner().invoke(app, [*args, "-q"])
+    assert res.exit_code == 0, res.output
+    (rec,) = json.loads((out / "results.json").read_text())
+    cfg = hw.PRESETS["smoke"].transfer
+    assert rec["method"] == "bc" and rec["target_interactions"] == 0 and rec["collisions"] == 0
+    assert len(rec["iterations"]) == cfg.iterations + 1
+    assert set(k for k in rec["iterations"][-1] if k.startswith("learner_")) == {
+        "learner_actor_loss",
+        "learner_entropy",
+    }
+    assert "| bc | 1 |" in (out / "table.md").read_text()

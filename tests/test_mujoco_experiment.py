@@ -257,3 +257,24 @@ def test_target_references_are_the_same_dict_whether_built_or_read_from_the_cach
     built = mj.target_references(cfg, MuJoCoShift(gravity=0.5))
     read = mj.target_references(cfg, MuJoCoShift(gravity=0.5))
     assert json.dumps(built) == json.dumps(read)
+
+
+def test_cli_smoke_run_of_bc_clones_box_actions_and_collects_nothing(cache: Path) -> None:
+    out = cache / "out"
+    args = ["mujoco", "--env", "Hopper-v5", "--shift", "gravity=0.5", "--preset", "smoke", "--seeds", "0"]
+    args += ["--methods", "bc", "--out", str(out), "--backend", "inline", "--quiet"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    (rec,) = json.loads((out / "results.json").read_text())
+    assert rec["method"] == "bc" and rec["target_interactions"] == 0 and rec["falls"] == 0
+    assert {k for k in rec["iterations"][-1] if k.startswith("learner_")} == {
+        "learner_actor_loss",
+        "learner_log_std_mean",
+    }
+    normalised = [row["eval_normalised"] for row in rec["iterations"]][-3:]
+    assert rec["eval_normalised_last3_std"] == pytest.approx(float(np.std(normalised)), rel=1e-9)
+    assert "eval_normalised_last3_std (mean" in (out / "table.md").read_text()
+    from shiftrl.policies import load_policy
+
+    (policy,) = (out / "runs").glob("bc-s0-*.policy.pt")
+    assert load_policy(policy).algorithm == "bc"
