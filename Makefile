@@ -8,8 +8,14 @@ STAMP := $(VENV)/.shiftrl-installed
 # its own venv so that the project's packages stay as they are.
 D3RLPY_VENV ?= .venv-d3rlpy
 D3RLPY_STAMP := $(D3RLPY_VENV)/.d3rlpy-installed
+# bench/learner_quality.py also evaluates in MuJoCo, imports the project's MuJoCo experiment and draws figures: the
+# d3rlpy venv gets those packages at the main venv's versions (imageio: gymnasium's MuJoCo envs import it), and
+# gymnasium 1.4.0 over d3rlpy's pin (the project's vector envs need >= 1.1; d3rlpy uses only gymnasium's spaces
+# and TimeLimit, unchanged since 1.0), so that its policies are evaluated in the envs that made the source data.
+QUALITY_STAMP := $(D3RLPY_VENV)/.quality-installed
+OUT ?= results/bench-quality
 
-.PHONY: setup demo test lint typecheck unit bench bench-d3rlpy clean
+.PHONY: setup demo test lint typecheck unit bench bench-d3rlpy bench-quality clean
 
 # torch==2.13.0 goes in first and alone: on this machine that is the CPU wheel on local disk; letting another
 # package pull an unpinned torch would download a multi-GB CUDA build.
@@ -38,7 +44,7 @@ unit: setup
 test: lint typecheck unit
 
 bench: setup
-	for b in $(filter-out bench/learners_d3rlpy.py,$(wildcard bench/*.py)); do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	for b in $(filter-out bench/learners_d3rlpy.py bench/learner_quality.py,$(wildcard bench/*.py)); do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 # torch==2.13.0 first and alone, then again beside d3rlpy so pip keeps it; the project without its dependencies (the
 # learners need only numpy, torch and gymnasium, which d3rlpy brings).
@@ -52,6 +58,15 @@ $(D3RLPY_STAMP): pyproject.toml
 
 bench-d3rlpy: $(D3RLPY_STAMP)
 	$(D3RLPY_VENV)/bin/python bench/learners_d3rlpy.py
+
+$(QUALITY_STAMP): $(D3RLPY_STAMP)
+	$(D3RLPY_VENV)/bin/python -m pip install --quiet torch==2.13.0 gymnasium==1.4.0 mujoco==4.2.0 imageio==2.38.2 matplotlib==3.11.2
+	@touch $(QUALITY_STAMP)
+
+# The full spec (HalfCheetah-v5 and Walker2d-v5, 4 learners, 3 seeds, checkpoints to 50k updates): hours on one
+# core; resumable, so an interrupted run continues where it stopped. `make bench` skips it.
+bench-quality: $(QUALITY_STAMP)
+	$(D3RLPY_VENV)/bin/python bench/learner_quality.py --out $(OUT)
 
 clean:
 	rm -rf $(VENV) $(D3RLPY_VENV) .mypy_cache .ruff_cache .pytest_cache

@@ -167,6 +167,10 @@ def rebuild_report(out: Path) -> dict[str, Path]:
         from shiftrl.experiments.choice import report
 
         return report(out)
+    if name == "learner_quality":  # bench/learner_quality.py's records: learners on source data, no sweep spec
+        from shiftrl.experiments import learner_quality
+
+        return learner_quality.report(out)
     return _experiment(name).report(out)
 
 
