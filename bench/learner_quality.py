@@ -90,6 +90,7 @@ D3RLPY_MATCHED: Mapping[str, Mapping[str, str | None]] = {
         "n_critics": "n_critics",
         "actor_lr": "actor_learning_rate",
         "critic_lr": "critic_learning_rate",
+        "value_lr": None,  # d3rlpy steps V with the critics' optimiser: must equal critic_lr
         "expectile": "expectile",
         "beta": "weight_temp",
         "max_weight": "max_weight",
@@ -460,7 +461,13 @@ def run_bench(
         data: dict[str, tuple[TransitionDataset, dict[str, Any]]] = {}
         for task in settings.tasks:
             dataset, dataset_id = datasets[task] if datasets is not None else load_source(task, settings.preset)
-            data[task] = dataset, dataset_stats(dataset, task, dataset_id)
+            stats = dataset_stats(dataset, task, dataset_id)
+            if not stats["episodes"] or stats["mean_return"] <= 0:  # the % scale needs a positive mean return
+                raise ValueError(
+                    f"{task}: dataset {dataset_id} has {stats['episodes']} complete episodes of mean return "
+                    f"{stats['mean_return']}; the bench scores against a positive mean episode return"
+                )
+            data[task] = dataset, stats
         jobs = [
             (run_config(settings, task, learner, data[task][1]["id"]), seed)
             for task in settings.tasks
