@@ -468,11 +468,12 @@ def run_bench(
                     f"{stats['mean_return']}; the bench scores against a positive mean episode return"
                 )
             data[task] = dataset, stats
+        # Seed by seed: an interrupted bench has compared every learner on the same seeds.
         jobs = [
             (run_config(settings, task, learner, data[task][1]["id"]), seed)
             for task in settings.tasks
-            for learner in settings.learners
             for seed in settings.seeds
+            for learner in settings.learners
         ]
         planned = [{"run_id": _rid(cfg, seed), "seed": seed, "config": cfg} for cfg, seed in jobs]
         invocation = {
