@@ -480,6 +480,7 @@ def run_bench(
             "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             "git_commit": _git_commit(),
             "settings": to_dict(settings),
+            "learner_configs": {name: to_dict(cfg) for name, cfg in learner_configs(settings).items()},
             "versions": _versions(),
             "machine": _machine(),
         }
