@@ -12,6 +12,7 @@ from shiftrl.corrections import (
     CorrectionConfig,
     clipped_delta_reward,
     correct_delta_reward,
+    delta_within_reward_scale,
     median_centred_delta,
     pair_support_mask,
     relative_eta,
@@ -273,3 +274,16 @@ def test_sticky_choice_rejects_bad_input() -> None:
         sticky_evidence_choice(np.array([0.9]), np.array([0.0]), 0.9, z=0.0)
     with pytest.raises(ValueError, match="accuracies: value nan"):
         sticky_evidence_choice(np.array([np.nan]), np.array([0.0]), 0.9)
+
+
+def test_delta_within_reward_scale_hand_computed() -> None:
+    # median |Δr| of (3, 4, 0.5, 2) is 2.5; mean |r| of (1, 1, 0, 1) is 0.75: Δr outweighs the reward.
+    delta, rewards = np.array([-3.0, -4.0, 0.5, -2.0]), np.array([1.0, 1.0, 0.0, -1.0])
+    assert delta_within_reward_scale(delta, rewards) == (False, 2.5, 0.75)
+    # The gridworld's shape: most Δr near 0, a few large penalties, rewards -0.1 and one +10.
+    within, d, r = delta_within_reward_scale(np.array([0.0, -0.02, 0.01, -6.0]), np.array([-0.1, -0.1, -0.1, 10.0]))
+    assert within and d == 0.015 and r == pytest.approx(2.575)
+    with pytest.raises(ValueError, match="rewards: expected 4 values"):
+        delta_within_reward_scale(delta, rewards[:3])
+    with pytest.raises(ValueError, match="delta: value nan at index 1"):
+        delta_within_reward_scale(np.array([0.0, np.nan, 1.0, 2.0]), rewards)

@@ -552,3 +552,15 @@ def test_the_record_holds_the_std_of_the_last_three_evaluation_returns() -> None
     assert _log_with_returns([-50.0, 8.3])[STABILITY_KEY] == 29.15  # fewer than 3: both, mean -20.85
     assert _log_with_returns([4.0])[STABILITY_KEY] == 0.0
     assert _log_with_returns([1.0, 3.0, 3.0, 3.0])[STABILITY_KEY] == 0.0
+
+
+@pytest.mark.parametrize(("reward", "eq14"), [(0.5, 0.0), (2.0, 1.0)])
+def test_ours_evidence_uses_eq14_only_where_its_delta_stays_within_the_reward_scale(reward: float, eq14: float) -> None:
+    # StubClassifier: Δr = −a for actions 0, 1, 2, 0, 1, 2, so median |Δr| = 1; the accuracy alone says eq. 14.
+    source, target = tiny(6, reward), tiny(2, 5.0)
+    corrector = SourceCorrector(METHODS["ours-evidence"].correction, CorrectionConfig(), source, target, GraphConfig())
+    corrected = corrector(StubClassifier(), {"acc_sa": 0.7, "acc_sa_se": 0.01})  # type: ignore[arg-type]
+    _, info = corrected.learner_source(target)
+    assert info["relabel_eq14"] == eq14 and info["relabel_delta_within"] == eq14
+    assert info["relabel_delta_abs_median"] == 1.0 and info["relabel_reward_abs_mean"] == reward
+    assert isinstance(corrected.correction, Eq14 if eq14 else Bounded)

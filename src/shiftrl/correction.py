@@ -36,6 +36,7 @@ from shiftrl.corrections import (
     RewardCorrection,
     SourceFilter,
     correct_delta_reward,
+    delta_within_reward_scale,
     dynamics_ratio_weights,
     median_centred_delta,
     pair_support_mask,
@@ -131,6 +132,10 @@ class SourceCorrection:
     def delta_info(self, delta: np.ndarray | None) -> dict[str, float]:
         """What this (choosing) correction records of eq. 14's Δr every iteration, whatever it chose."""
         return {}
+
+    reads_delta_scale: ClassVar[bool] = False
+    """Whether :meth:`choose` reads eq. 14's scale against the rewards (``delta_abs_median`` and
+    ``reward_abs_mean`` in its evidence: :class:`RobustEvidence`)."""
 
     @property
     def keep_at_least(self) -> float | None:
@@ -349,10 +354,16 @@ class RobustEvidence(ByEvidence):
     Per iteration, :func:`shiftrl.corrections.sticky_evidence_choice` over this run's accuracies so far: the
     first iteration takes the point estimate; later ones switch only where ``|acc − threshold| > z·σ``, σ
     combining the held-out standard error (``acc_sa_se``) and the accuracy's variation between iterations, and
-    otherwise keep the previous choice (docs/method.md, "A robust choice of the correction"). Records every
-    iteration ``relabel_eq14``, ``relabel_acc_sa``, ``relabel_acc_sa_se``, ``relabel_acc_sa_sigma`` and
-    ``relabel_delta_median`` (eq. 14's median Δr over the source, whichever correction was chosen).
+    otherwise keep the previous choice (docs/method.md, "A robust choice of the correction"). Eq. 14 is used only
+    where, besides, its typical |Δr| stays within the per-step reward's scale
+    (:func:`shiftrl.corrections.delta_within_reward_scale`): a Δr larger than the reward would decide on its own
+    what the learner optimises, whatever q_SA's accuracy says. Records every iteration ``relabel_eq14``,
+    ``relabel_acc_sa``, ``relabel_acc_sa_se``, ``relabel_acc_sa_sigma``, ``relabel_delta_abs_median``,
+    ``relabel_reward_abs_mean``, ``relabel_delta_within`` and ``relabel_delta_median`` (eq. 14's median Δr over
+    the source, whichever correction was chosen).
     """
+
+    reads_delta_scale: ClassVar[bool] = True
 
     z: float = EVIDENCE_Z
     """σ the accuracy must clear to switch (:data:`EVIDENCE_Z`)."""
@@ -380,21 +391,34 @@ class RobustEvidence(ByEvidence):
         acc = np.array([float(row["acc_sa"]) for row in rows])
         se = np.array([float(row["acc_sa_se"]) for row in rows])
         use, sigma = sticky_evidence_choice(acc, se, self.threshold, self.z)
-        use_eq14 = bool(use[-1])
-        chosen = self.overlapping if use_eq14 else self.separated
         info = {
-            "relabel_eq14": float(use_eq14),
             "relabel_acc_sa": float(acc[-1]),
             "relabel_acc_sa_se": float(se[-1]),
             "relabel_acc_sa_sigma": float(sigma[-1]),
         }
-        return chosen, info
+        within = True
+        if "delta_abs_median" in evidence:  # SourceCorrector adds it where the classifiers give a Δr
+            delta_scale, reward_scale = float(evidence["delta_abs_median"]), float(evidence["reward_abs_mean"])
+            within = delta_scale <= reward_scale
+            info.update(
+                relabel_delta_abs_median=delta_scale,
+                relabel_reward_abs_mean=reward_scale,
+                relabel_delta_within=float(within),
+            )
+        use_eq14 = bool(use[-1]) and within
+        chosen = self.overlapping if use_eq14 else self.separated
+        return chosen, {"relabel_eq14": float(use_eq14), **info}
 
     def delta_info(self, delta: np.ndarray | None) -> dict[str, float]:
         return {} if delta is None else {"relabel_delta_median": float(np.median(delta))}
 
 
 # ------------------------------------------------------------------------------------------- the arithmetic
+def _delta_on(source: TransitionDataset, classifier: Scorer) -> np.ndarray:
+    """Eq. 14's Δr on every source transition."""
+    return classifier.delta_reward(source.observations, source.actions, source.next_observations)
+
+
 def _relabelled(source: TransitionDataset, delta: np.ndarray, supported: np.ndarray | None) -> TransitionDataset:
     if supported is not None:
         delta = support_gated_delta(delta, supported).astype(np.float32)
@@ -542,14 +566,16 @@ class CorrectedSource:
         source: TransitionDataset,
         classifier: Scorer | None,
         support: _TargetSupport | None,
+        delta: np.ndarray | None = None,
     ) -> None:
         self.correction, self.source, self.support = correction, source, support
         self.choice: dict[str, float] = {}  # what SourceCorrector recorded of a ByEvidence choice
         self.scores = _SourceScores(source, classifier) if classifier is not None else None
-        # Eq. 14's Δr on the source: once per call, for whatever of the learner's correction needs it.
-        self.delta: np.ndarray | None = None
-        if correction.uses_delta and classifier is not None:
-            self.delta = classifier.delta_reward(source.observations, source.actions, source.next_observations)
+        # Eq. 14's Δr on the source: once per call, for whatever of the learner's correction needs it (``delta``:
+        # already computed by SourceCorrector for a choice that reads it).
+        self.delta: np.ndarray | None = delta
+        if delta is None and correction.uses_delta and classifier is not None:
+            self.delta = _delta_on(source, classifier)
 
     @property
     def graph_scores(self) -> _SourceScores | None:
@@ -595,8 +621,16 @@ class SourceCorrector:
         current = {} if evidence is None else dict(evidence)
         # Algorithm 2 reuses line 4's diagnostics when it did not retrain (iteration 1): the same evidence once.
         history = self.history[:-1] if self.history and self.history[-1] == current else self.history
-        correction, choice = self.correction.choose(current, history)
-        corrected = CorrectedSource(correction, self.source, classifier, self.support)
+        delta = None
+        if self.correction.reads_delta_scale and classifier is not None:
+            delta = _delta_on(self.source, classifier)
+            _, delta_scale, reward_scale = delta_within_reward_scale(delta, self.source.rewards)
+            correction, choice = self.correction.choose(
+                {**current, "delta_abs_median": delta_scale, "reward_abs_mean": reward_scale}, history
+            )
+        else:
+            correction, choice = self.correction.choose(current, history)
+        corrected = CorrectedSource(correction, self.source, classifier, self.support, delta)
         corrected.choice = {**choice, **self.correction.delta_info(corrected.delta)}
         if not self.history or self.history[-1] != current:
             self.history.append(current)

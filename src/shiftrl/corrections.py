@@ -21,6 +21,8 @@ function:
 * :func:`dynamics_ratio_weights` — H2O's weights of the source Bellman errors: the dynamics ratio
   p_target(s'|s,a)/p_source(s'|s,a) = exp(Δr), clipped (Niu et al., NeurIPS 2022; method ``h2o``).
 * :func:`median_centred_delta` — eq. 14's Δr less its median over the source transitions (``Eq14.centre``).
+* :func:`delta_within_reward_scale` — whether eq. 14's typical |Δr| stays within the per-step reward's scale
+  (``RobustEvidence`` uses eq. 14 only then).
 * :func:`sticky_evidence_choice` — eq. 14 or the bounded correction, chosen from q_SA's held-out accuracy only
   where the evidence is decisive given its noise, else kept (``RobustEvidence``).
 * :func:`relative_eta` — η for the graph that never keeps *fewer* than the top ξ_g of the source transitions
@@ -60,6 +62,7 @@ __all__ = [
     "CorrectionConfig",
     "clipped_delta_reward",
     "correct_delta_reward",
+    "delta_within_reward_scale",
     "dynamics_ratio_weights",
     "median_centred_delta",
     "pair_support_mask",
@@ -270,6 +273,31 @@ def median_centred_delta(delta: np.ndarray) -> tuple[np.ndarray, float]:
     median = float(np.median(d))
     out: np.ndarray = d - median
     return out, median
+
+
+def delta_within_reward_scale(delta: np.ndarray, rewards: np.ndarray) -> tuple[bool, float, float]:
+    """Whether eq. 14's Δr refines the source rewards rather than replacing them: ``median |Δr| ≤ mean |r|``.
+
+    Not a paper equation. Eq. 14 is added to the per-step reward, so where the typical source transition's
+    |Δr| exceeds the typical per-step reward, Δr, not the task, decides what the learner optimises: a Δr of −5.6
+    nats against a reward of +1 per step pays the learner to end the episode, and centring Δr removes only its
+    constant part, not a spread of several nats against rewards of 1. The median of |Δr| and the mean of |r|
+    (not the median: a sparse reward, 0 on most steps, still has a scale) are taken over every source
+    transition, so the statistic has little sampling noise.
+
+    Args:
+        delta: ``(N,)`` eq. 14's Δr on the source transitions.
+        rewards: ``(N,)`` their rewards.
+
+    Returns:
+        ``(within, median |Δr|, mean |r|)``.
+    """
+    d = _scores("delta", delta)
+    r = _scores("rewards", rewards)
+    if d.shape != r.shape:
+        raise ValueError(f"rewards: expected {len(d)} values (as delta), got {len(r)}")
+    delta_scale, reward_scale = float(np.median(np.abs(d))), float(np.mean(np.abs(r)))
+    return delta_scale <= reward_scale, delta_scale, reward_scale
 
 
 def sticky_evidence_choice(
