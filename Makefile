@@ -8,6 +8,14 @@ STAMP := $(VENV)/.shiftrl-installed
 # its own venv so that the project's packages stay as they are.
 D3RLPY_VENV ?= .venv-d3rlpy
 D3RLPY_STAMP := $(D3RLPY_VENV)/.d3rlpy-installed
+# --no-compile: pip would byte-compile every module of torch, ray, jax, ... at install; Python compiles the few
+# that are imported on first use.
+PIP_FLAGS ?= --quiet --no-compile --disable-pip-version-check
+# `make unit` spreads the tests over the cores (pytest-xdist), whole files per worker so that module fixtures are
+# built once; tests/conftest.py hands out the longest files first. `pytest tests/test_x.py` stays a plain,
+# single-process run (no worker start-up, -s and --pdb as usual): -n is not in pyproject's addopts.
+PYTEST_WORKERS ?= auto
+PYTEST_XDIST ?= -n $(PYTEST_WORKERS) --maxprocesses 8 --dist loadfile --no-loadscope-reorder
 
 .PHONY: setup demo test lint typecheck unit bench bench-d3rlpy clean
 
@@ -15,9 +23,9 @@ D3RLPY_STAMP := $(D3RLPY_VENV)/.d3rlpy-installed
 # package pull an unpinned torch would download a multi-GB CUDA build.
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[ray,mujoco,minari,video,tensorboard,dev]'
+	$(BIN)/python -m pip install $(PIP_FLAGS) --upgrade pip
+	$(BIN)/python -m pip install $(PIP_FLAGS) torch==2.13.0
+	$(BIN)/python -m pip install $(PIP_FLAGS) -e '.[ray,mujoco,minari,video,tensorboard,dev]'
 	@touch $(STAMP)
 
 setup: $(STAMP)
@@ -33,7 +41,7 @@ typecheck: setup
 	$(BIN)/mypy src
 
 unit: setup
-	$(BIN)/pytest
+	$(BIN)/pytest $(PYTEST_XDIST)
 
 test: lint typecheck unit
 
@@ -44,10 +52,10 @@ bench: setup
 # learners need only numpy, torch and gymnasium, which d3rlpy brings).
 $(D3RLPY_STAMP): pyproject.toml
 	@test -x $(D3RLPY_VENV)/bin/python || $(PYTHON) -m venv $(D3RLPY_VENV)
-	$(D3RLPY_VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(D3RLPY_VENV)/bin/python -m pip install --quiet torch==2.13.0
-	$(D3RLPY_VENV)/bin/python -m pip install --quiet torch==2.13.0 d3rlpy==2.8.1
-	$(D3RLPY_VENV)/bin/python -m pip install --quiet --no-deps -e .
+	$(D3RLPY_VENV)/bin/python -m pip install $(PIP_FLAGS) --upgrade pip
+	$(D3RLPY_VENV)/bin/python -m pip install $(PIP_FLAGS) torch==2.13.0
+	$(D3RLPY_VENV)/bin/python -m pip install $(PIP_FLAGS) torch==2.13.0 d3rlpy==2.8.1
+	$(D3RLPY_VENV)/bin/python -m pip install $(PIP_FLAGS) --no-deps -e .
 	@touch $(D3RLPY_STAMP)
 
 bench-d3rlpy: $(D3RLPY_STAMP)

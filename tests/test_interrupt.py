@@ -222,6 +222,7 @@ def test_tie_fork_server_arms_nothing_outside_a_fork_server() -> None:
 # --------------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.exclusive  # its limits are seconds of wall time: under xdist no other test runs beside it
 @pytest.mark.parametrize("in_thread", [False, True], ids=["main-thread", "other-thread"])
 def test_sigkill_of_a_sweep_leaves_no_process(tmp_path: Path, in_thread: bool) -> None:
     out = tmp_path / "out"
@@ -270,6 +271,7 @@ def test_sigkill_of_an_envpool_owner_leaves_no_worker(tmp_path: Path, context: s
         _kill_group(proc.pid)
 
 
+@pytest.mark.exclusive
 def test_ctrl_c_stops_a_sweep_keeps_its_runs_and_a_resume_gives_the_same_results(tmp_path: Path) -> None:
     n_seeds = 4
     specs = grid(CONFIGS, list(range(n_seeds)))
@@ -315,6 +317,7 @@ def test_ctrl_c_stops_a_sweep_keeps_its_runs_and_a_resume_gives_the_same_results
     assert (out / "results.json").read_bytes() == (reference / "results.json").read_bytes()
 
 
+@pytest.mark.exclusive
 def test_ctrl_c_stops_a_cli_sweep_with_a_resume_line(tmp_path: Path) -> None:
     out = tmp_path / "gw"
     exe = Path(sys.executable).with_name("shiftrl")
