@@ -23,20 +23,22 @@ import torch
 torch.set_num_threads(1)
 
 LONGEST_FIRST = (
-    "test_readme.py",  # one test: the README's examples in subprocesses, ~50 s of CPU
     "test_learners_behaviour.py",
+    "test_readme.py",  # one test: the README's examples in subprocesses
     "test_transfer.py",
     "test_cli.py",
-    "test_runner.py",  # starts a local Ray: long in wall time
     "test_interrupt.py",  # sleeps, and its sweep tests run alone
-    "test_highway_experiment.py",
-    "test_mujoco_experiment.py",
-    "test_highway_fast_sim.py",
-    "test_classifiers.py",
-    "test_cli_own_data.py",
     "test_docs.py",
-    "test_policies.py",
+    "test_runner.py",  # starts a local Ray: long in wall time
+    "test_highway_experiment.py",
+    "test_highway_fast_sim.py",
     "test_pool.py",
+    "test_mujoco_experiment.py",
+    "test_cli_own_data.py",
+    "test_graph.py",
+    "test_classifiers.py",
+    "test_learners_core.py",
+    "test_policies.py",
 )
 """Test files by decreasing run time (measured 2026-12-22, docs/results.md); the others keep pytest's order after
 them. Only the order changes: a file missing here or renamed runs all the same."""
