@@ -8,9 +8,9 @@ STAMP := $(VENV)/.shiftrl-installed
 # its own venv so that the project's packages stay as they are.
 D3RLPY_VENV ?= .venv-d3rlpy
 D3RLPY_STAMP := $(D3RLPY_VENV)/.d3rlpy-installed
-# --no-compile: pip would byte-compile every module of torch, ray, jax, ... at install; Python compiles the few
-# that are imported on first use.
-PIP_FLAGS ?= --quiet --no-compile --disable-pip-version-check
+# Not --no-compile: a fresh clone's first local Ray (tests/test_runner.py), its modules not yet compiled, missed
+# Ray's 30 s start-up limit with it (2026-12-22, load average 7); compiling at install is the safe side.
+PIP_FLAGS ?= --quiet --disable-pip-version-check
 # `make unit` spreads the tests over the cores (pytest-xdist), whole files per worker so that module fixtures are
 # built once; tests/conftest.py hands out the longest files first. `pytest tests/test_x.py` stays a plain,
 # single-process run (no worker start-up, -s and --pdb as usual): -n is not in pyproject's addopts.

@@ -125,6 +125,7 @@ def test_sweep_layout_and_byte_identical_outputs(tmp_path: Path) -> None:
     assert records[0]["iterations"][0]["iteration"] == 0
 
 
+@pytest.mark.exclusive  # Ray gives its raylet 30 s to start: under xdist no other test runs beside it
 def test_local_ray_and_inline_backends_give_identical_results(tmp_path: Path) -> None:
     pytest.importorskip("ray")
     specs = _specs(range(2))
