@@ -14,6 +14,14 @@ D3RLPY_STAMP := $(D3RLPY_VENV)/.d3rlpy-installed
 # and TimeLimit, unchanged since 1.0), so that its policies are evaluated in the envs that made the source data.
 QUALITY_STAMP := $(D3RLPY_VENV)/.quality-installed
 OUT ?= results/bench-quality
+# Not --no-compile: a fresh clone's first local Ray (tests/test_runner.py), its modules not yet compiled, missed
+# Ray's 30 s start-up limit with it (2026-12-22, load average 7); compiling at install is the safe side.
+PIP_FLAGS ?= --quiet --disable-pip-version-check
+# `make unit` spreads the tests over the cores (pytest-xdist), whole files per worker so that module fixtures are
+# built once; tests/conftest.py hands out the longest files first. `pytest tests/test_x.py` stays a plain,
+# single-process run (no worker start-up, -s and --pdb as usual): -n is not in pyproject's addopts.
+PYTEST_WORKERS ?= auto
+PYTEST_XDIST ?= -n $(PYTEST_WORKERS) --maxprocesses 8 --dist loadfile --no-loadscope-reorder
 
 .PHONY: setup demo test lint typecheck unit bench bench-d3rlpy bench-quality clean
 
@@ -21,9 +29,9 @@ OUT ?= results/bench-quality
 # package pull an unpinned torch would download a multi-GB CUDA build.
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[ray,mujoco,minari,video,tensorboard,dev]'
+	$(BIN)/python -m pip install $(PIP_FLAGS) --upgrade pip
+	$(BIN)/python -m pip install $(PIP_FLAGS) torch==2.13.0
+	$(BIN)/python -m pip install $(PIP_FLAGS) -e '.[ray,mujoco,minari,video,tensorboard,dev]'
 	@touch $(STAMP)
 
 setup: $(STAMP)
@@ -39,7 +47,7 @@ typecheck: setup
 	$(BIN)/mypy src
 
 unit: setup
-	$(BIN)/pytest
+	$(BIN)/pytest $(PYTEST_XDIST)
 
 test: lint typecheck unit
 
@@ -50,10 +58,10 @@ bench: setup
 # learners need only numpy, torch and gymnasium, which d3rlpy brings).
 $(D3RLPY_STAMP): pyproject.toml
 	@test -x $(D3RLPY_VENV)/bin/python || $(PYTHON) -m venv $(D3RLPY_VENV)
-	$(D3RLPY_VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(D3RLPY_VENV)/bin/python -m pip install --quiet torch==2.13.0
-	$(D3RLPY_VENV)/bin/python -m pip install --quiet torch==2.13.0 d3rlpy==2.8.1
-	$(D3RLPY_VENV)/bin/python -m pip install --quiet --no-deps -e .
+	$(D3RLPY_VENV)/bin/python -m pip install $(PIP_FLAGS) --upgrade pip
+	$(D3RLPY_VENV)/bin/python -m pip install $(PIP_FLAGS) torch==2.13.0
+	$(D3RLPY_VENV)/bin/python -m pip install $(PIP_FLAGS) torch==2.13.0 d3rlpy==2.8.1
+	$(D3RLPY_VENV)/bin/python -m pip install $(PIP_FLAGS) --no-deps -e .
 	@touch $(D3RLPY_STAMP)
 
 bench-d3rlpy: $(D3RLPY_STAMP)
