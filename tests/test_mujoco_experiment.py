@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 pytest.importorskip("mujoco")
 
 from shiftrl.cli import app
-from shiftrl.corrections import dynamics_ratio_weights
+from shiftrl.correction_maths import dynamics_ratio_weights
 from shiftrl.data import TransitionDataset
 from shiftrl.experiments import mujoco as mj
 from shiftrl.graph import ProjectionEmbedding, embedding_from_state_dict

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from shiftrl.correction import Bounded, Eq14, SourceCorrector
-from shiftrl.corrections import CorrectionConfig, top_fraction_mask
+from shiftrl.correction_maths import CorrectionConfig, top_fraction_mask
 from shiftrl.data import TransitionDataset
 from shiftrl.envs.gridworld import GridWorld
 from shiftrl.experiments.gridworld import PRESETS, make_source_data, make_target_data, run_gridworld

@@ -14,8 +14,8 @@ which gives
 
 The second step takes the target data *after* the collection, because the support gate and the target-quantile
 filter read them; the classifiers do not change in between, so Δr of the call serves both. The array arithmetic
-stays in the pure functions of :mod:`shiftrl.corrections`; this module feeds them. It knows nothing of
-:mod:`shiftrl.transfer` (imports flow transfer → correction → corrections).
+stays in the pure functions of :mod:`shiftrl.correction_maths`; this module feeds them. It knows nothing of
+:mod:`shiftrl.transfer` (imports flow transfer → correction → correction_maths).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
-from shiftrl.corrections import (
+from shiftrl.correction_maths import (
     DELTA_CENTRES,
     DELTA_SUPPORTS,
     CorrectionConfig,
@@ -78,7 +78,7 @@ classifiers' evidence")."""
 
 EVIDENCE_Z = 2.0
 """``RobustEvidence.z``: the choice switches only when q_SA's accuracy lies more than 2 σ from the threshold
-(:func:`shiftrl.corrections.sticky_evidence_choice`). Not tuned: the conventional two-sided 95% level."""
+(:func:`shiftrl.correction_maths.sticky_evidence_choice`). Not tuned: the conventional two-sided 95% level."""
 
 H2O_CLIP = (1e-5, 1.0)
 """[low, high] of ``h2o``'s dynamics-ratio weights: the clip of H2O's authors' code (``clip_dynamics_ratio_min``
@@ -177,7 +177,7 @@ class Eq14(SourceCorrection):
     (φ(s), a) the target data hold, with φ of the method's graph config; :func:`support_gated_delta`)."""
     centre: DeltaCentre = "none"
     """What Δr is centred on before it is added: ``none`` (as printed) or ``median``, Δr − median(Δr) over the
-    source transitions (:func:`shiftrl.corrections.median_centred_delta`; records ``relabel_delta_median``).
+    source transitions (:func:`shiftrl.correction_maths.median_centred_delta`; records ``relabel_delta_median``).
     Why: where q_SA separates the domains, almost every source transition gets the same large negative Δr, whose
     constant part pays the learner to end the episode (docs/method.md, "A robust choice of the correction")."""
 
@@ -351,12 +351,12 @@ class RobustEvidence(ByEvidence):
     """:class:`ByEvidence` made robust to noisy evidence: the choice switches only when q_SA's held-out accuracy
     is decisively on the other side of ``threshold``, and eq. 14's branch is median-centred.
 
-    Per iteration, :func:`shiftrl.corrections.sticky_evidence_choice` over this run's accuracies so far: the
+    Per iteration, :func:`shiftrl.correction_maths.sticky_evidence_choice` over this run's accuracies so far: the
     first iteration takes the point estimate; later ones switch only where ``|acc − threshold| > z·σ``, σ
     combining the held-out standard error (``acc_sa_se``) and the accuracy's variation between iterations, and
     otherwise keep the previous choice (docs/method.md, "A robust choice of the correction"). Eq. 14 is used only
     where, besides, its typical |Δr| stays within the per-step reward's scale
-    (:func:`shiftrl.corrections.delta_within_reward_scale`): a Δr larger than the reward would decide on its own
+    (:func:`shiftrl.correction_maths.delta_within_reward_scale`): a Δr larger than the reward would decide on its own
     what the learner optimises, whatever q_SA's accuracy says. Records every iteration ``relabel_eq14``,
     ``relabel_acc_sa``, ``relabel_acc_sa_se``, ``relabel_acc_sa_sigma``, ``relabel_delta_abs_median``,
     ``relabel_reward_abs_mean``, ``relabel_delta_within`` and ``relabel_delta_median`` (eq. 14's median Δr over
@@ -480,7 +480,7 @@ def correct_source(
     """Algorithm 2 line 6 for the bounded methods: the kept source transitions with r + corrected Δr.
 
     First the learner's filter keeps the source transitions that look most plausible in the target, then Δr
-    (eq. 14) is corrected over the *kept* ones (:mod:`shiftrl.corrections`). The order matters: centred over all
+    (eq. 14) is corrected over the *kept* ones (:mod:`shiftrl.correction_maths`). The order matters: centred over all
     source transitions, the correction of the kept — above-average — half would be positive on average, a constant
     bonus per step that turns wandering into the optimum in a task with a step penalty (gridworld: every seed
     scored −50 that way); centred over the kept ones it adds nothing on average. Returns the data and diagnostics:

@@ -43,7 +43,7 @@ from shiftrl.correction import (
     relabel_source,
     target_support,
 )
-from shiftrl.corrections import CorrectionConfig
+from shiftrl.correction_maths import CorrectionConfig
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
 from shiftrl.evaluation import LAST_STD_SUFFIX, evaluate, last_iterations_std, longest_run, per_thousand, record_float
@@ -280,7 +280,7 @@ METHODS: dict[str, MethodSpec] = {
     "bc": MethodSpec(_SOURCE, RawRewards(), Collector(), fit="cloning"),
 }
 """The methods of §5 (Source, Target, DARC, Ours), three ablations of ours, and ``ours-filtered`` — ours with the
-bounded corrections of :mod:`shiftrl.corrections` — with its ablations (each removes or replaces one part;
+bounded corrections of :mod:`shiftrl.correction_maths` — with its ablations (each removes or replaces one part;
 ``darc-filtered`` collects with the learned policy instead of the graph), ``ours-filtered-defer``, whose graph
 leaves thinly evidenced greedy choices to the learned policy (``GraphConfig.min_evidence``), and
 ``ours-filtered-defer-stochastic``, which does so only while the graph's dynamics look stochastic

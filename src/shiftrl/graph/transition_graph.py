@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 import numpy as np
 
 from shiftrl._io import atomic_save_npz
-from shiftrl.corrections import relative_eta
+from shiftrl.correction_maths import relative_eta
 from shiftrl.graph.config import GraphConfig
 from shiftrl.graph.embeddings import (
     ActionEmbedding,
@@ -756,7 +756,7 @@ class TransitionGraph:
             target: target-domain data so far (all of it enters the graph), or None.
             classifier: gives ``q_SAS``; None keeps every source transition (no η filter).
             eta: threshold η (default ``config.eta``).
-            keep_at_least: ξ_g ∈ (0, 1]: lower η to the relative η of :func:`shiftrl.corrections.relative_eta`, so
+            keep_at_least: ξ_g ∈ (0, 1]: lower η to the relative η of :func:`shiftrl.correction_maths.relative_eta`, so
                 that at least this share of the source transitions passes (None: η as given, Algorithm 1 line 7).
             embedding: φ (default :func:`make_embedding`); fitted here on all source and target observations and
                 next observations unless ``fit_embedding`` is False.

@@ -199,7 +199,7 @@ def ensemble_mse(q: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | 
     """Per-member mean squared TD error mean_B w·(Q_e(s, a) − y)²: ``(E, B), (B,)[, (B,)] -> (E,)``.
 
     ``weights`` (None: every w = 1) weigh each transition's Bellman error, e.g. H2O's dynamics ratio on source
-    transitions (:func:`shiftrl.corrections.dynamics_ratio_weights`)."""
+    transitions (:func:`shiftrl.correction_maths.dynamics_ratio_weights`)."""
     err = (q - target.unsqueeze(0)).square()
     if weights is None:  # the unweighted path as before, so that older records stay byte-identical
         return err.mean(dim=1)

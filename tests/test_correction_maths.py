@@ -1,4 +1,4 @@
-"""The bounded uses of the classifiers' evidence (shiftrl.corrections): hand-computed cases."""
+"""The bounded uses of the classifiers' evidence (shiftrl.correction_maths): hand-computed cases."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from shiftrl.corrections import (
+from shiftrl.correction_maths import (
     CorrectionConfig,
     clipped_delta_reward,
     correct_delta_reward,
