@@ -15,7 +15,6 @@ controllers, and :func:`make_source_dataset` collects a reproducible source data
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -27,6 +26,7 @@ from numpy.typing import NDArray
 
 from shiftrl.data.collect import Policy, collect
 from shiftrl.data.dataset import TransitionDataset
+from shiftrl.envs._checks import positive_number
 
 __all__ = [
     "ACROBOT_ID",
@@ -57,19 +57,9 @@ TARGET_KWARGS: dict[str, dict[str, float]] = {MOUNTAIN_CAR_ID: {"power": 0.0006}
 twice the mass. docs/method.md says why these values."""
 
 
-def _positive(name: str, value: Any) -> float:
-    """``value`` as a float if it is a finite number > 0, else one ``ValueError`` naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
-    return v
-
-
 def _check_fields(config: Any) -> None:
     for name, value in asdict(config).items():
-        object.__setattr__(config, name, _positive(name, value))
+        object.__setattr__(config, name, positive_number(name, value))
 
 
 @dataclass(frozen=True)

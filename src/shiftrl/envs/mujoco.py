@@ -52,6 +52,7 @@ import gymnasium as gym
 import numpy as np
 
 from shiftrl.config import ADDED_FIELD
+from shiftrl.envs._checks import positive_number
 
 __all__ = [
     "BASE_MODELS",
@@ -88,12 +89,7 @@ _ODRL_BASES = ("Ant-v5", "HalfCheetah-v5", "Hopper-v5", "Walker2d-v5")
 
 
 def _scale(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
-        raise ValueError(f"{name}: expected a finite scale > 0, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name}: expected a finite scale > 0, got {value!r}")
-    return v
+    return positive_number(name, value, "scale")
 
 
 def _named_scales(name: str, value: Any) -> tuple[tuple[str, float], ...]:
