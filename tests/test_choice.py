@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from shiftrl.experiments.choice import choose, load_choice, report
+from shiftrl.experiments.choice import choose, load_choice, load_rule, report
 from shiftrl.experiments.sweeps import rebuild_report
 from shiftrl.report import RUN_FILE_FORMAT, mean_ci
 
@@ -92,3 +92,39 @@ def test_repeated_runs_must_agree_and_shiftrl_report_dispatches(tmp_path: Path) 
         choose(*load_choice(out), tmp_path)
     (tmp_path / "again" / "runs" / "a-s0-x.json").unlink()
     assert rebuild_report(out)["table"].is_file()  # `shiftrl report` finds the choice by its config
+
+
+def test_the_floor_and_the_collecting_methods_collisions_bound_a_candidate(tmp_path: Path) -> None:
+    ours = [(4.0, 3.0), (5.0, 5.0), (6.0, 7.0)]
+    _, ours_low, _ = mean_ci([4.0, 5.0, 6.0])
+    _, _, coll_high = mean_ci([3.0, 5.0, 7.0])  # ours' collisions' upper CI bound
+    _sweep(
+        tmp_path,
+        "one",
+        {
+            "target": [(1.0, 9.0)] * 3,
+            "ours": ours,
+            "a": [(ours_low, coll_high)] * 3,  # exactly at both bounds: holds
+            "b": [(ours_low - 1e-6, 0.0)] * 3,  # above the best baseline, a hair below ours' CI
+            "c": [(9.0, coll_high + 1e-6)] * 3,  # the best score, but collides more than ours' upper bound
+        },
+    )
+    out = _choice(tmp_path, [{"name": "one", "sweeps": ["one"]}], ["a", "b", "c"])
+    config = json.loads((out / "config.json").read_text(encoding="utf-8"))
+    (out / "config.json").write_text(json.dumps({**config, "floor": "ours", "collecting": ["target", "ours"]}))
+    results, recommended = choose(*load_choice(out), tmp_path, load_rule(out))
+    assert results[0].holds == {"a": True, "b": False, "c": False}
+    assert results[0].failed == {"b": "below floor", "c": "collides"}
+    assert results[0].others["ours"].collisions == 5.0 and recommended == "a"
+    old, _ = choose(*load_choice(out), tmp_path)  # without the rule's additions all three hold
+    assert old[0].holds == {"a": True, "b": True, "c": True}
+    text = Path(report(out, runs_root=tmp_path)["table"]).read_text(encoding="utf-8")
+    assert ": below floor" in text and ": collides" in text and "lower end of the CI of `ours`'s mean" in text
+
+
+def test_a_malformed_rule_is_one_line(tmp_path: Path) -> None:
+    out = _choice(tmp_path, [{"name": "one", "sweeps": ["one"]}])
+    config = json.loads((out / "config.json").read_text(encoding="utf-8"))
+    (out / "config.json").write_text(json.dumps({**config, "collecting": "ours"}))
+    with pytest.raises(ValueError, match=r"collecting: expected a list of method names, got 'ours'"):
+        load_rule(out)

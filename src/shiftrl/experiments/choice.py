@@ -7,8 +7,14 @@ the report applies the rule of docs/method.md ("The recommended method: the rule
 
 * a candidate **holds** on a task if its mean ``metric`` is at least the lower end of the 95% bootstrap CI of the
   best baseline's mean (the baseline with the highest mean);
+* with ``floor`` (a method, ``"ours"`` for the paper's method as printed) a candidate must also reach the lower
+  end of that method's CI on the task;
+* with ``collecting`` (the methods that collect target data) a candidate's mean collisions must be at most each
+  other collecting method's mean collisions, or inside that method's 95% CI, i.e. at most its upper end;
 * the recommended candidate holds on the most tasks; between candidates that hold on as many, the one with the
   fewest mean collisions on more of the tasks (both measured) wins.
+
+A candidate that fails a condition is marked by the first one it fails (``below``, ``below floor``, ``collides``).
 
 Records of one method and seed found in two sweeps of a task must agree on the metric (the sweeps then repeat a
 run); otherwise the report refuses to pool them. ``same_as`` maps a candidate to the method whose records it
@@ -18,6 +24,8 @@ takes on a task (a run shown to be step for step the other's; the table says so)
 
     {"sweep": {"experiment": "choice"},
      "candidates": ["ours", "ours-auto"], "baselines": ["source", "target", "darc"],
+     "floor": "ours",                           # optional: also at least this method's lower CI bound
+     "collecting": ["target", "darc", "ours"],  # optional: collisions at most each one's upper CI bound
      "tasks": [{"name": "gridworld paper", "sweeps": ["gridworld_s14_paper", "gridworld_auto_paper"],
                 "metric": "final_score",        # optional (default final_score)
                 "where": {"n_initial_target": 200},  # optional: only records with these values ...
@@ -34,7 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ChoiceTask", "TaskResult", "choose", "load_choice", "report"]
+__all__ = ["ChoiceTask", "Rule", "TaskResult", "choose", "load_choice", "load_rule", "report"]
 
 COLLISIONS = "collisions"
 """The record field compared between candidates that hold on as many tasks (falls, on MuJoCo)."""
@@ -61,6 +69,8 @@ class Summary:
     low: float | None
     high: float | None
     collisions: float | None
+    collisions_high: float | None = None
+    """Upper end of the 95% CI of the mean collisions (None: not measured, or one seed)."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +82,22 @@ class TaskResult:
     baselines: Mapping[str, Summary]
     candidates: Mapping[str, Summary | None]
     holds: Mapping[str, bool]
+    failed: Mapping[str, str] = field(default_factory=dict)
+    """Candidate → the first condition it fails on this task (``below``, ``below floor``, ``collides``,
+    ``no record``); candidates that hold are absent."""
+    others: Mapping[str, Summary] = field(default_factory=dict)
+    """The floor method and the collecting methods that are neither baselines nor candidates."""
+
+
+@dataclass(frozen=True)
+class Rule:
+    """What a candidate must reach on every task, beyond the best baseline's lower CI bound."""
+
+    floor: str | None = None
+    """A method whose lower CI bound a candidate must also reach (the paper's method as printed: ``"ours"``)."""
+    collecting: tuple[str, ...] = ()
+    """Methods that collect target data: a candidate's mean collisions may exceed none of their upper CI
+    bounds (or means, with one seed)."""
 
 
 def _field(data: Mapping[str, Any], key: str, kind: type, where: str) -> Any:
@@ -107,6 +133,19 @@ def load_choice(out: Path) -> tuple[list[str], list[str], list[ChoiceTask]]:
     return candidates, baselines, tasks
 
 
+def load_rule(out: Path) -> Rule:
+    """The optional ``floor`` and ``collecting`` of the choice directory ``out`` (absent: the rule without them)."""
+    path = Path(out) / "config.json"
+    data = json.loads(path.read_text(encoding="utf-8"))
+    floor = data.get("floor")
+    if floor is not None and not isinstance(floor, str):
+        raise ValueError(f"{path}.floor: expected a method name, got {floor!r}")
+    collecting = data.get("collecting", [])
+    if not isinstance(collecting, list) or not all(isinstance(m, str) for m in collecting):
+        raise ValueError(f"{path}.collecting: expected a list of method names, got {collecting!r}")
+    return Rule(floor, tuple(collecting))
+
+
 def _pooled(task: ChoiceTask, root: Path, methods: set[str]) -> dict[str, dict[int, dict[str, Any]]]:
     """method → seed → record of ``methods``, over the task's sweeps (a repeated run must agree on the metric);
     other methods' records are not read (a sweep may hold a variant under an ablation's name)."""
@@ -135,43 +174,94 @@ def _pooled(task: ChoiceTask, root: Path, methods: set[str]) -> dict[str, dict[i
     return out
 
 
-def _summary(records: Mapping[int, Mapping[str, Any]], metric: str) -> Summary:
+def _summary(records: Mapping[int, Mapping[str, Any]], metric: str, collision_ci: bool = False) -> Summary:
+    """Mean and CI of ``metric``, mean collisions, and (``collision_ci``: a collecting method of the rule) their
+    CI's upper end; the other methods' collisions need no bootstrap."""
     from shiftrl.report import mean_ci
 
     values = [float(records[s][metric]) for s in sorted(records)]
     mean, low, high = mean_ci(values)
     hits = [records[s].get(COLLISIONS) for s in sorted(records)]
     counted = [float(h) for h in hits if isinstance(h, (int, float))]
-    collisions = sum(counted) / len(counted) if len(counted) == len(hits) else None
+    collisions = collisions_high = None
+    if len(counted) == len(hits):
+        collisions = sum(counted) / len(counted)
+        if collision_ci:
+            _, _, c_high = mean_ci(counted)
+            collisions_high = c_high if math.isfinite(c_high) else None
     return Summary(
-        len(values), mean, low if math.isfinite(low) else None, high if math.isfinite(high) else None, collisions
+        len(values),
+        mean,
+        low if math.isfinite(low) else None,
+        high if math.isfinite(high) else None,
+        collisions,
+        collisions_high,
     )
 
 
+def _lower(s: Summary) -> float:
+    return s.low if s.low is not None else s.mean
+
+
+def _upper_collisions(s: Summary) -> float | None:
+    if s.collisions is None:
+        return None
+    return s.collisions_high if s.collisions_high is not None else s.collisions
+
+
+def _verdict(
+    m: str, s: Summary | None, best: Summary | None, rule: Rule, summaries: Mapping[str, Summary]
+) -> str | None:
+    """The first condition candidate ``m`` fails (None: it holds)."""
+    if s is None:
+        return "no record"
+    if best is not None and s.mean < _lower(best):
+        return "below"
+    if rule.floor is not None and rule.floor != m and rule.floor in summaries:
+        if s.mean < _lower(summaries[rule.floor]):
+            return "below floor"
+    for other in rule.collecting:
+        if other == m or other not in summaries or s.collisions is None:
+            continue
+        bound = _upper_collisions(summaries[other])
+        if bound is not None and s.collisions > bound:
+            return "collides"
+    return None
+
+
 def choose(
-    candidates: Sequence[str], baselines: Sequence[str], tasks: Sequence[ChoiceTask], root: Path
+    candidates: Sequence[str],
+    baselines: Sequence[str],
+    tasks: Sequence[ChoiceTask],
+    root: Path,
+    rule: Rule | None = None,
 ) -> tuple[list[TaskResult], str | None]:
     """The rule on every task, and the recommended candidate (None if no candidate has a record anywhere)."""
+    rule = Rule() if rule is None else rule
+    extra = {*rule.collecting, *((rule.floor,) if rule.floor is not None else ())}
     results = []
     for task in tasks:
-        pooled = _pooled(task, root, {*candidates, *baselines, *task.same_as.values()})
-        base = {m: _summary(pooled[m], task.metric) for m in baselines if m in pooled}
+        pooled = _pooled(task, root, {*candidates, *baselines, *extra, *task.same_as.values()})
+        collecting = set(rule.collecting)  # only their collisions' CI is read (_verdict)
+        base = {m: _summary(pooled[m], task.metric, m in collecting) for m in baselines if m in pooled}
         best = max(base, key=lambda m: base[m].mean) if base else None
         cands: dict[str, Summary | None] = {}
-        holds: dict[str, bool] = {}
         for m in candidates:
             source = task.same_as.get(m, m)
-            cands[m] = _summary(pooled[source], task.metric) if source in pooled else None
-            s = cands[m]
-            if s is None:
-                holds[m] = False
-            elif best is None:
-                holds[m] = True
-            else:
-                b = base[best]
-                floor = b.low if b.low is not None else b.mean
-                holds[m] = s.mean >= floor
-        results.append(TaskResult(task, best, base, cands, holds))
+            cands[m] = _summary(pooled[source], task.metric, m in collecting) if source in pooled else None
+        others = {
+            m: _summary(pooled[m], task.metric, m in collecting)
+            for m in sorted(extra - set(baselines) - set(candidates))
+            if m in pooled
+        }
+        summaries = {**others, **base, **{m: s for m, s in cands.items() if s is not None}}
+        failed: dict[str, str] = {}
+        for m in candidates:
+            reason = _verdict(m, cands[m], None if best is None else base[best], rule, summaries)
+            if reason is not None:
+                failed[m] = reason
+        holds = {m: m not in failed for m in candidates}
+        results.append(TaskResult(task, best, base, cands, holds, failed, others))
     held = {m: sum(r.holds[m] for r in results) for m in candidates}
     if not any(any(r.candidates[m] is not None for r in results) for m in candidates):
         return results, None
@@ -217,7 +307,7 @@ def table(results: Sequence[TaskResult], candidates: Sequence[str], recommended:
             if s is None:
                 cells.append("no record")
                 continue
-            mark = "holds" if r.holds[m] else "below"
+            mark = "holds" if r.holds[m] else r.failed.get(m, "below")
             alias = f" (= {r.task.same_as[m]})" if m in r.task.same_as else ""
             coll = "" if s.collisions is None else f", {_num(s.collisions)} coll."
             cells.append(f"{_ci(s)} n={s.n}{alias}: {mark}{coll}")
@@ -235,14 +325,24 @@ def report(out: Path, runs_root: Path | None = None) -> dict[str, Path]:
 
     out = Path(out)
     candidates, baselines, tasks = load_choice(out)
-    results, recommended = choose(candidates, baselines, tasks, out.parent if runs_root is None else runs_root)
+    rule = load_rule(out)
+    root = out.parent if runs_root is None else runs_root
+    results, recommended = choose(candidates, baselines, tasks, root, rule)
     body = table(results, candidates, recommended)
+    also = ""
+    if rule.floor is not None:
+        also += f" It must also reach the lower end of the CI of `{rule.floor}`'s mean (`below floor` if not)."
+    if rule.collecting:
+        also += (
+            " Its mean collisions may be no more than the upper end of the 95% CI of any other collecting method's "
+            f"mean collisions ({', '.join(rule.collecting)}; `collides` if they are)."
+        )
     intro = (
         "# The recommended method, by the rule of docs/method.md\n\n"
         "A candidate holds on a task if its mean is at least the lower end of the 95% bootstrap CI (BCa) of the "
-        f"best baseline's mean (baselines: {', '.join(baselines)}). Recommended: the candidate that holds on the "
-        "most tasks; between those that hold on as many, the one with the fewest mean collisions on more tasks. "
-        "`coll.`: mean collisions (falls) while collecting, per run.\n\n"
+        f"best baseline's mean (baselines: {', '.join(baselines)}).{also} Recommended: the candidate that holds "
+        "on the most tasks; between those that hold on as many, the one with the fewest mean collisions on more "
+        "tasks. `coll.`: mean collisions (falls) while collecting, per run.\n\n"
     )
     path = atomic_write_text(out / "table.md", intro + body)
     return {"table": path}
