@@ -115,6 +115,20 @@ def test_normalise_advantages_hand_computed() -> None:
         normalise_advantages(same, "mad")  # type: ignore[arg-type]
 
 
+def test_the_default_awac_weights_do_not_depend_on_the_reward_scale() -> None:
+    # Rewards × c scale every advantage by c; at the defaults (advantages over their batch std, λ = 1) the actor's
+    # weights are the same for the gridworld's, highway's and MuJoCo's reward scales. The legacy λ = 0.1 on
+    # advantages in reward units is not.
+    learner = build("awac", "discrete")
+    legacy = build("awac", "discrete", **LEGACY["awac"])
+    assert learner.config.lam == 1.0 and learner.config.advantage_normalisation == "std"
+    adv = torch.tensor([0.3, -0.1, 0.05, -0.25, 0.0, 0.2])
+    reference = learner._weights(adv)
+    for c in (0.01, 10.0, 100.0):
+        torch.testing.assert_close(learner._weights(adv * c), reference, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(legacy._weights(adv * 10.0), legacy._weights(adv))
+
+
 def test_normalise_advantages_detaches_the_spread() -> None:
     adv = torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0], requires_grad=True)
     normalise_advantages(adv, "std").sum().backward()  # type: ignore[no-untyped-call]
@@ -201,6 +215,12 @@ def test_dataset_normalisation_is_rejected_with_tabular_inputs() -> None:
 # What the code before these options gave (commit 854595c, same machine and torch): fit(20) from seed 0 on
 # dataset(kind), rng default_rng(0): (actor_loss, q1_loss, sum of every state-dict entry in float64). The losses
 # are compared to 6 digits, so that another CPU's float rounding does not fail it and any change of behaviour does.
+# The AWAC defaults changed on 2026-12-22 (docs/method.md, "The learner's defaults"); these are the values the
+# fields had before, with which the learner must still train as it did. IQL's defaults did not change.
+LEGACY: dict[str, dict[str, Any]] = {
+    "awac": {"lam": 0.1, "critic_layer_norm": False, "actor_polyak": None, "advantage_normalisation": "none"},
+    "iql": {},
+}
 BEFORE = {
     ("awac", "discrete"): (1.0718361020088196, 1.1519623339176177, -10.151378558090073),
     ("awac", "continuous"): (3.144816851615906, 1.121801209449768, -10.140723385917227),
@@ -211,8 +231,8 @@ BEFORE = {
 
 @pytest.mark.parametrize("algo", ALGOS)
 @pytest.mark.parametrize("kind", KINDS)
-def test_defaults_give_what_the_code_gave_before(algo: str, kind: str) -> None:
-    learner = build(algo, kind)
+def test_legacy_values_give_what_the_code_gave_before(algo: str, kind: str) -> None:
+    learner = build(algo, kind, **LEGACY[algo])
     metrics = learner.fit(dataset(kind), 20, np.random.default_rng(0))
     total = sum(float(v.double().sum()) for v in all_tensors(learner).values())
     assert set(learner._networks) == {"actor", "critic", "critic_target"} | ({"value"} if algo == "iql" else set())
@@ -233,7 +253,7 @@ def test_neutral_option_values_train_bit_identically_to_the_defaults(algo: str, 
         "actor_lr_schedule": "cosine",
         "actor_lr_schedule_steps": 10**15,
     }
-    a, b = build(algo, kind), build(algo, kind, **neutral)
+    a, b = build(algo, kind, **LEGACY[algo]), build(algo, kind, **{**LEGACY[algo], **neutral})
     ma = a.fit(dataset(kind), 50, np.random.default_rng(1))
     mb = b.fit(dataset(kind), 50, np.random.default_rng(1))
     assert ma == mb
@@ -386,10 +406,13 @@ def test_the_averaged_actor_is_the_one_that_acts(algo: str, kind: str) -> None:
 @pytest.mark.parametrize("algo", ALGOS)
 @pytest.mark.parametrize("kind", KINDS)
 def test_act_on_raw_observations_is_the_network_on_standardised_ones(algo: str, kind: str) -> None:
-    learner = build(algo, kind, observation_normalisation="dataset")
+    # The trained actor acts (actor_polyak=None), so that its network is the one compared below.
+    learner = build(algo, kind, observation_normalisation="dataset", actor_polyak=None)
     first = dataset(kind, scale=40.0, shift=-7.0)
     obs = np.array(first.observations[:25])
-    assert np.array_equal(learner.act(obs), build(algo, kind).act(obs))  # before any fit: unchanged inputs
+    assert np.array_equal(
+        learner.act(obs), build(algo, kind, actor_polyak=None).act(obs)
+    )  # before any fit: unchanged inputs
     learner.fit(first, 20, np.random.default_rng(0))
     mean, std = observation_statistics(torch.from_numpy(np.array(first.observations)))
     assert torch.equal(learner._obs_mean, mean) and torch.equal(learner._obs_std, std)
@@ -510,7 +533,7 @@ def test_policy_file_keeps_the_acting_actor_and_the_statistics(algo: str, tmp_pa
 
 def test_a_policy_file_from_before_the_options_still_loads(tmp_path: Path) -> None:
     # A file written before the options existed has none of their keys in its header's config.
-    learner = build("awac", "discrete")
+    learner = build("awac", "discrete", **LEGACY["awac"])
     learner.fit(dataset("discrete"), 10, np.random.default_rng(0))
     payload = torch.load(io.BytesIO(policy_bytes(learner)), weights_only=True)
     header = json.loads(payload["header"])

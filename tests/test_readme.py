@@ -32,11 +32,10 @@ _PRESET_KEY = re.compile(r"""PRESETS\[(["'])(?!smoke\1)[\w-]+\1\]""")
 _RUN_VERB = re.compile(r"\bshiftrl (gridworld|highway|mujoco|transfer)\b")
 _SWEEP = re.compile(r"docs/runs/([A-Za-z0-9_+.-]+)")
 
-SHRINK = {"20_000": "2_000", "transfer.initial_learner_steps=5000": "transfer.initial_learner_steps=50"}
+SHRINK = {"20_000": "2_000"}
 """Budgets the README states outside a preset, and what they become here: the data collection's steps (a tenth,
-the smoke presets' scale) and a ``--set`` of learner updates (the smoke presets' 50, which the ``--set`` would
-otherwise override). Each must occur in some block, so that a README edit cannot silently put full budgets into
-the test."""
+the smoke presets' scale). Each must occur in some block, so that a README edit cannot silently put full budgets
+into the test."""
 
 
 def _blocks() -> list[tuple[int, str, str]]:

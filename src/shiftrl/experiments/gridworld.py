@@ -276,20 +276,15 @@ transitions got Δr > 0.1 with the symmetric clip, and DARC's final policy oscil
 """
 
 
-GRID_AWAC = AWACConfig(hidden_sizes=(64, 64), lam=1.0, tabular_inputs=True)
-"""AWAC for the gridworld, the learner of every method of the AWAC presets: 2×64 networks and temperature λ = 1,
-with the one-hot cells evaluated by lookup (``tabular_inputs``: the same networks and gradients up to float
-rounding; 1.32–1.36× as many updates per second, bench/tabular.py; docs/results.md, "make bench").
+GRID_AWAC = AWACConfig(hidden_sizes=(64, 64), tabular_inputs=True)
+"""AWAC for the gridworld, the learner of every method of the AWAC presets: 2×64 networks, with the one-hot cells
+evaluated by lookup (``tabular_inputs``: the same networks and gradients up to float rounding; 1.32–1.36× as many
+updates per second, bench/tabular.py; docs/results.md, "make bench"). Everything else is
+:class:`~shiftrl.learners.AWACConfig`'s defaults, the same as on highway and MuJoCo.
 
-The paper names AWAC and no temperature (d3rlpy's AWAC default is λ = 1, CORL's 0.1). λ = 1 replaces
-:class:`~shiftrl.learners.AWACConfig`'s 0.1 here, decided on every shipped layout with source, target, darc,
-``ours`` and ``ours-supported-dr`` (docs/method.md, "AWAC's temperature on the gridworld"; the ablations on ``maze``
-only): at 0.1 AWAC learns the large layout ``comb``'s route and loses it again with more updates, at 1 it keeps it
-(``ours`` 1 → 4 of 5 seeds at the optimum). On ``paper``, ``maze``, ``detour`` and ``disjoint`` ``ours``' scores and
-collisions are unchanged, and so are the baselines' scores but darc's on ``maze`` (−4.4 against −3.6, within the
-CI). The cost: target and darc, which collect by sampling their policy, collide 1.4–7.4 times as often there,
-because at λ = 1 that policy stays close to the data's mostly random actions. ``--set transfer.awac.lam=0.1`` gives
-the previous default.
+Before the learner's defaults became scale-free (2026-12-22: advantages in units of their batch std) this preset
+set λ = 1 against the then default 0.1, decided on every shipped layout (docs/method.md, "AWAC's temperature on the
+gridworld"); the records made then keep their configs and run ids.
 """
 
 GRID_IQL = IQLConfig(hidden_sizes=(64, 64))

@@ -591,10 +591,10 @@ def run_mujoco(
 
 
 # ------------------------------------------------------------------------------------------------ presets
-MUJOCO_AWAC = AWACConfig(lam=1.0)
-"""AWAC on MuJoCo: temperature λ = 1, the AWAC paper's and d3rlpy's MuJoCo value (only A/λ matters, and A grows
-with the reward scale: MuJoCo's per-step rewards are ~1–10, highway's in [0, 1], where λ = 0.1). Everything else
-as ``AWACConfig()``: 2×256 networks, batch 256, the field's sizes."""
+MUJOCO_AWAC = AWACConfig()
+"""AWAC on MuJoCo: :class:`~shiftrl.learners.AWACConfig`'s defaults (2×256 networks, batch 256, the field's sizes;
+since 2026-12-22 advantages in units of their batch std at λ = 1, the same on every benchmark). Before, this
+preset set λ = 1, the AWAC paper's and d3rlpy's MuJoCo value, on advantages in reward units."""
 
 
 def _transfer(**kwargs: Any) -> TransferConfig:
@@ -651,7 +651,7 @@ PRESETS: dict[str, MuJoCoConfig] = {
             learner_steps_per_iteration=10,
             eval_episodes=1,
             classifier=ClassifierConfig(hidden_sizes=(32, 32), batch_size=64, steps=30, update_steps=10),
-            awac=AWACConfig(hidden_sizes=(32, 32), batch_size=32, lam=1.0),
+            awac=AWACConfig(hidden_sizes=(32, 32), batch_size=32),
         ),
     ),
 }

@@ -62,13 +62,12 @@ class AWACConfig:
     """Hidden layer widths of the actor and of every critic (ReLU)."""
     gamma: float = 0.99
     """Discount factor γ of the critic target."""
-    lam: float = 0.1
+    lam: float = 1.0
     """Temperature λ of the advantage weights exp(A/λ): smaller is greedier (→ argmax Q), larger closer to behaviour
-    cloning. Only A/λ matters. 0.1 suits rewards in [0, 1] such as highway's; d3rlpy's 1.0 suits MuJoCo-scale
-    rewards. The gridworld presets use λ = 1 (``shiftrl.experiments.gridworld.GRID_AWAC``): at 0.1 AWAC learned the
-    large layout ``comb``'s route from fixed data and lost it again with more updates; on the other shipped
-    layouts ``ours`` is unchanged at λ = 1, while the baselines that collect by sampling their policy collide more
-    (docs/method.md, "AWAC's temperature on the gridworld")."""
+    cloning. Only A/λ matters; with ``advantage_normalisation="std"`` (the default) A is in units of its batch
+    standard deviation, so one λ serves every reward scale (docs/method.md, "The learner's defaults"). Before
+    the default changed (2026-12-22) A was in reward units and λ was 0.1 here, on highway and in
+    ``shiftrl transfer``, and 1.0 in the gridworld and MuJoCo presets."""
     weight_normalisation: WeightNormalisation = "batch"
     """``"batch"``: w = B·softmax(A/λ) over the batch (mean 1); ``"none"``: w = exp(A/λ). See the class docstring."""
     max_weight: float | None = 100.0
@@ -101,19 +100,21 @@ class AWACConfig:
     """Lower bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
     log_std_max: float = 2.0
     """Upper bound of the tanh-Gaussian policy's log standard deviation (continuous actions only)."""
-    critic_layer_norm: bool = added_field(False)
+    critic_layer_norm: bool = added_field(True, legacy=False)
     """LayerNorm after every hidden linear layer of every critic (Linear → LayerNorm → ReLU, per-member
     affine parameters), as in RLPD's and ReBRAC's critics. Why (their argument): normalised features bound how far
     Q can extrapolate beyond the data, which is meant to stop the critic's values from growing between iterations.
-    Off: today's critics, bit for bit."""
+    On by default since 2026-12-22 (docs/method.md, "The learner's defaults"); off: the critics before, bit for
+    bit."""
     layer_norm_eps: float = added_field(1e-5)
     """The LayerNorm's ε (> 0, finite), added to the variance before the square root (``torch.nn.LayerNorm``'s
     default); used only with ``critic_layer_norm``."""
-    actor_polyak: float | None = added_field(None)
+    actor_polyak: float | None = added_field(0.005, legacy=None)
     """Polyak rate τ_π in (0, 1] of an averaged actor copy π̄ ← (1 − τ_π)·π̄ + τ_π·π after every update; π̄ then acts
     (``act``, ``as_policy``: evaluation and collection) and is saved with the learner, while π keeps training.
     Why: a weighted regression actor can jump between modes from one iteration to the next; the average
-    smooths those jumps. None: the trained actor acts (τ_π = 1 acts with a copy equal to it)."""
+    smooths those jumps. Default 0.005 (the critics' τ) since 2026-12-22; None: the trained actor acts, as
+    before (τ_π = 1 acts with a copy equal to it)."""
     observation_normalisation: Literal["none", "dataset"] = added_field("none")
     """``"dataset"``: standardise observations and next observations (s − mean)/std inside the learner, for
     training and acting (``act`` takes raw observations), with the per-feature mean and std of the observations
@@ -122,11 +123,11 @@ class AWACConfig:
     ``state_dict``. Why: features of very different scales (MuJoCo velocities against angles) share one first
     layer. ``"none"``: raw observations, as before. Not with
     ``tabular_inputs``: the one-hot lookup needs the raw one-hot rows (rejected, not silently ignored)."""
-    advantage_normalisation: AdvantageNormalisation = added_field("none")
+    advantage_normalisation: AdvantageNormalisation = added_field("std", legacy="none")
     """``"std"``: divide each batch's advantages by their batch standard deviation (floored, detached:
     :func:`~shiftrl.learners.losses.normalise_advantages`) before the temperature, so that λ is in units of
     the batch's advantage spread instead of reward units and one value can serve benchmarks of different reward
-    scales. ``"none"``: advantages in reward units, as before."""
+    scales; the default since 2026-12-22. ``"none"``: advantages in reward units, as before."""
     actor_lr_schedule: Literal["constant", "cosine"] = added_field("constant")
     """``"cosine"``: the actor's learning rate decays as actor_lr·½(1 + cos(π·min(t, T)/T)) over the learner's
     update count t (which carries over between ``fit`` calls and is saved in ``state_dict``), T =
