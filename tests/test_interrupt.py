@@ -92,6 +92,13 @@ def _kill_group(pgid: int) -> None:
             pass
 
 
+def _default_sigint() -> None:
+    # A shell without job control starts a background job with SIGINT ignored, and its children inherit that
+    # (a CI runner launched with `&`, 2026-12-22: both Ctrl-C tests failed so); a terminal's foreground process has
+    # the default, which is what these tests stand for.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(args: list[str], **env: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
         args,
@@ -99,6 +106,7 @@ def _start(args: list[str], **env: str) -> subprocess.Popen[bytes]:
         process_group=0,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
+        preexec_fn=_default_sigint,
     )
 
 
