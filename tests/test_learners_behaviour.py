@@ -126,7 +126,8 @@ def test_discrete_offline_learner_finds_the_optimal_action_in_every_state(name: 
 
 
 def test_discrete_awac_defaults_solve_a_chain() -> None:
-    """The unmodified AWACConfig (2×256, lr 3e-4, τ = 0.005, λ = 0.1) on a 7-cell chain, goal at the right end."""
+    """The unmodified AWACConfig (2×256, lr 3e-4, τ = 0.005, LayerNorm critics, advantages over their batch std at
+    λ = 1, a Polyak actor) on a 7-cell chain, goal at the right end."""
     grid = make_grid(1, 7, set(), goal=(0, 6), gamma=0.99)
     rng = np.random.default_rng(1)
     data = random_walk_data(grid, 3000, rng, max_len=30)
