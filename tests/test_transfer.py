@@ -25,6 +25,9 @@ from shiftrl.transfer import (
     _TargetSupport,
     compose_training_data,
     correct_source,
+    horizon_learner_steps,
+    learner_steps,
+    mean_episode_length,
     relabel_source,
     run_transfer,
     target_support,
@@ -247,6 +250,56 @@ def test_interim_evaluations_use_fewer_episodes_the_final_one_all() -> None:
     # Without the field the rows stay as they were (no eval_episodes key: old records rerun byte-identically).
     plain = run_transfer(source, GridWorld("paper:target"), target, replace(config, interim_eval_episodes=None), 0)
     assert all("eval_episodes" not in it for it in plain.record["iterations"])
+
+
+def _ends(terminations: list[int], truncations: list[int]) -> TransitionDataset:
+    data = tiny(len(terminations), 0.0)
+    return replace(data, terminations=np.array(terminations, bool), truncations=np.array(truncations, bool))
+
+
+def test_mean_episode_length_counts_every_end_and_an_unfinished_episode() -> None:
+    assert mean_episode_length(_ends([0, 0, 1, 0, 0, 0], [0, 0, 0, 0, 0, 1])) == 3.0  # 6 transitions, 2 ends
+    assert mean_episode_length(_ends([0, 1, 0, 0], [0, 0, 0, 0])) == 2.0  # the data stop inside the 2nd episode
+    assert mean_episode_length(_ends([0, 0, 0], [0, 0, 0])) == 3.0
+    empty = TransitionDataset(
+        observations=np.zeros((0, 4), np.float32),
+        actions=np.zeros(0, np.int64),
+        rewards=np.zeros(0, np.float32),
+        next_observations=np.zeros((0, 4), np.float32),
+        terminations=np.zeros(0, bool),
+        truncations=np.zeros(0, bool),
+        allow_empty=True,
+    )
+    with pytest.raises(ValueError, match="the dataset is empty"):
+        mean_episode_length(empty)
+
+
+def test_horizon_learner_steps_hand_computed() -> None:
+    assert horizon_learner_steps(0.99, 0.005, 103.08) == 20_000  # Acrobot's source data: H = 1/(1 − γ) = 100
+    assert horizon_learner_steps(0.99, 0.005, 30.0) == 6_000  # short episodes: H = 30
+    assert horizon_learner_steps(0.9, 0.01, 1000.0) == 1_000
+    assert horizon_learner_steps(0.5, 0.3, 1.0) == 4  # ⌈1/0.3⌉
+    for args, field_ in [((1.0, 0.005, 10.0), "gamma"), ((0.99, 0.0, 10.0), "tau"), ((0.99, 0.1, 0.5), "episode")]:
+        with pytest.raises(ValueError, match=f"^{field_}"):
+            horizon_learner_steps(*args)
+    with pytest.raises(ValueError, match="learner_steps_from: expected one of budget, horizon, got 'epochs'"):
+        TransferConfig(learner_steps_from="epochs")  # type: ignore[arg-type]
+
+
+def test_horizon_steps_follow_from_the_data_and_are_recorded() -> None:
+    source = make_source_data(SMOKE, 0)
+    target = make_target_data(SMOKE, 0)
+    budget = replace(SMOKE.transfer, method="target")
+    assert learner_steps(budget, source) == (budget.initial_learner_steps, budget.learner_steps_per_iteration)
+    # γ = 0.8 and τ = 0.5: H = min(5, the source's mean episode length) = 5 steps, ⌈5/0.5⌉ = 10, then ⌈10/4⌉ = 3.
+    config = replace(budget, learner_steps_from="horizon", awac=replace(budget.awac, gamma=0.8, tau=0.5))
+    assert mean_episode_length(source) >= 5.0 and learner_steps(config, source) == (10, 3)
+    result = run_transfer(source, GridWorld("paper:target"), target, config, seed=0)
+    rec = result.record
+    assert (rec["learner_steps_initial"], rec["learner_steps_per_iteration"]) == (10, 3)
+    assert result.learner.n_updates == 10 + 3 * config.iterations  # the budget fields are not read
+    plain = run_transfer(source, GridWorld("paper:target"), target, budget, seed=0).record
+    assert "learner_steps_initial" not in plain  # "budget": the record as before (old runs rerun byte-identically)
 
 
 def test_collisions_count_only_extra_interactions() -> None:

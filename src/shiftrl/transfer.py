@@ -15,6 +15,7 @@ per evaluation (iteration 0 is the policy trained on the initial data). The expe
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
@@ -26,6 +27,7 @@ import numpy as np
 from shiftrl._methods import MAIN_METHODS, RECOMMENDED
 from shiftrl.behaviour import GraphBehaviourPolicy
 from shiftrl.classifiers import EVIDENCE_ONLY, ClassifierConfig, DomainClassifier
+from shiftrl.config import added_field
 from shiftrl.correction import (
     H2O_CLIP,
     Bounded,
@@ -53,6 +55,7 @@ from shiftrl.learners import AWACConfig, BCConfig, BCLearner, IQLConfig, Offline
 __all__ = [
     "DEFER_EVIDENCE",
     "H2O_CLIP",
+    "HORIZON_ITERATION_SHARE",
     "MAIN_METHODS",
     "METHODS",
     "METHOD_INFO",
@@ -63,6 +66,7 @@ __all__ = [
     "DataUse",
     "Fit",
     "GraphCollector",
+    "LearnerStepsFrom",
     "MethodInfo",
     "MethodSpec",
     "PolicyCollector",
@@ -71,7 +75,10 @@ __all__ = [
     "check_policy_support",
     "compose_training_data",
     "correct_source",
+    "horizon_learner_steps",
+    "learner_steps",
     "make_method_learner",
+    "mean_episode_length",
     "relabel_source",
     "run_transfer",
     "target_support",
@@ -376,6 +383,49 @@ METHOD_INFO: dict[str, MethodInfo] = {
 """One line per method of :data:`METHODS`, in its order, for ``shiftrl methods`` (a new method needs one here)."""
 
 
+LearnerStepsFrom = Literal["budget", "horizon"]
+"""Where a run's learner step counts come from (:attr:`TransferConfig.learner_steps_from`)."""
+
+HORIZON_ITERATION_SHARE = 0.25
+"""The steps after each collection, as a share of the initial ``"horizon"`` steps: the learner continues from its
+weights, but a relabel can change every source reward (eq. 14 ↔ bounded), so its values must move again. A quarter
+is what one Acrobot probe needed (docs/method.md, "How many learner updates"); a budget, not a derived constant."""
+
+
+def mean_episode_length(data: TransitionDataset) -> float:
+    """Transitions per episode in ``data``: its length over the number of episode ends (terminations or
+    truncations, and one more if the data stop inside an episode)."""
+    ends = np.asarray(data.terminations, dtype=bool) | np.asarray(data.truncations, dtype=bool)
+    n = len(ends)
+    if n == 0:
+        raise ValueError("mean_episode_length: the dataset is empty")
+    return n / (int(ends.sum()) + (0 if ends[-1] else 1))
+
+
+def horizon_learner_steps(gamma: float, tau: float, episode_length: float) -> int:
+    """⌈H/τ⌉ with H = min(1/(1 − γ), ``episode_length``): gradient steps for a reward to reach the start of the
+    data's effective horizon through a Polyak target critic, which moves a share τ towards the trained one per
+    step (one step of bootstrapping per ~1/τ steps). γ = 0.99, τ = 0.005 and episodes of ≥ 100 steps give 20,000.
+    """
+    if not 0.0 <= gamma < 1.0:
+        raise ValueError(f"gamma: expected a number in [0, 1), got {gamma}")
+    if not 0.0 < tau <= 1.0:
+        raise ValueError(f"tau: expected a number in (0, 1], got {tau}")
+    if not episode_length >= 1.0:
+        raise ValueError(f"episode_length: expected a number >= 1, got {episode_length}")
+    horizon = min(1.0 / (1.0 - gamma), float(episode_length))
+    return math.ceil(horizon / tau - 1e-9)  # the ε: 100/0.005 is 20000.000000000004 in floats
+
+
+def learner_steps(config: TransferConfig, source: TransitionDataset) -> tuple[int, int]:
+    """(steps on the initial data, steps after each collection) of a run with ``config`` on ``source``."""
+    if config.learner_steps_from == "budget":
+        return config.initial_learner_steps, config.learner_steps_per_iteration
+    learner = config.learner_config
+    initial = horizon_learner_steps(learner.gamma, learner.tau, mean_episode_length(source))
+    return initial, math.ceil(HORIZON_ITERATION_SHARE * initial)
+
+
 @dataclass(frozen=True)
 class TransferConfig:
     """Budgets and parts of one Algorithm 2 run. Every method of a comparison uses the same values."""
@@ -400,6 +450,14 @@ class TransferConfig:
     """Gradient steps on the initial data, before the first collection (so every method collects with a trained policy)."""
     learner_steps_per_iteration: int = 2000
     """Gradient steps after each iteration's collection (training continues from the previous weights)."""
+    learner_steps_from: LearnerStepsFrom = added_field("budget")
+    """Where the two step counts above come from. ``"budget"``: those two fields. ``"horizon"``: the data and the
+    learner's γ and τ (:func:`horizon_learner_steps`): ⌈H/τ⌉ steps on the initial data and a quarter of that after
+    each collection, with H = min(1/(1 − γ), the source data's mean episode length); the two fields are then not
+    read, and the record states the counts used. The same counts for every method of a comparison. Why: a Polyak
+    target critic moves by τ per step, so a reward needs about 1/τ steps per step of bootstrapping; on Acrobot
+    the quick preset's 1,500 + 500 steps left the critics' Q at a seventh of the returns and every method that
+    trains on target data at −500 (docs/method.md, "How many learner updates")."""
     classifier: ClassifierConfig = field(default_factory=ClassifierConfig)
     """Domain classifiers q_SA, q_SAS (eq. 2)."""
     graph: GraphConfig = field(default_factory=GraphConfig)
@@ -439,6 +497,11 @@ class TransferConfig:
         for name in ("iterations", "initial_learner_steps", "learner_steps_per_iteration"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected a non-negative integer, got {getattr(self, name)}")
+        if self.learner_steps_from not in get_args(LearnerStepsFrom):
+            raise ValueError(
+                f"learner_steps_from: expected one of {', '.join(get_args(LearnerStepsFrom))}, "
+                f"got {self.learner_steps_from!r}"
+            )
         if self.learner not in ("awac", "iql"):
             raise ValueError(f"learner: unknown learner {self.learner!r} (valid: awac, iql)")
 
@@ -587,6 +650,10 @@ def run_transfer(
     graph_cfg = spec.graph_config(config.graph)
     target, graph, log = initial_target, None, _RunLog(config, seed)
     correct = SourceCorrector(spec.correction, config.correction, source, target, graph_cfg)
+    initial_steps, iteration_steps = learner_steps(config, source)
+    if config.learner_steps_from != "budget":  # only then: older records stay byte-identical
+        log.extra["learner_steps_initial"] = initial_steps
+        log.extra["learner_steps_per_iteration"] = iteration_steps
 
     def train(corrected: CorrectedSource, steps: int) -> dict[str, float]:  # lines 6–7
         data, log.relabel = _training_data(spec, corrected, target, config.target_ratio)
@@ -596,7 +663,7 @@ def run_transfer(
         log.classifier = classifier.fit(source, target, rng) if classifier is not None else {}
         corrected = correct(classifier, log.classifier)
     with clock("learner"):  # every method collects with a policy trained on what it has
-        train(corrected, config.initial_learner_steps)
+        train(corrected, initial_steps)
     log.evaluation(0, learner, eval_env_, rng, clock, on_iteration)
     for k in range(1, config.iterations + 1):  # line 3
         with clock("classifiers"):
@@ -624,7 +691,7 @@ def run_transfer(
                 target = target.concat(new)
                 log.collected(new, config.collision_key, policy)
         with clock("learner"):  # lines 6–7: the corrected source and the grown target data, train offline
-            log.learner = train(corrected, config.learner_steps_per_iteration)
+            log.learner = train(corrected, iteration_steps)
         log.evaluation(k, learner, eval_env_, rng, clock, on_iteration)
     return TransferResult(log.record(), clock.totals, learner, target, classifier, graph)
 
@@ -666,6 +733,8 @@ class _RunLog:
         self.relabel: dict[str, float] = {}
         self.graph_info: Any = None
         self.graph_eta: float | None = None
+        self.extra: dict[str, Any] = {}
+        """Record fields of options that are off by default (written only when set)."""
 
     def collected(self, new: TransitionDataset, key: str, policy: Any) -> None:
         flags = np.asarray(new.infos[key], dtype=bool) if key in new.infos else np.zeros(len(new), dtype=bool)
@@ -758,5 +827,6 @@ class _RunLog:
                 (row.get("collisions_per_1k_steps", 0.0) for row in self.iterations), default=0.0
             ),
             "target_interactions": self.interactions,
+            **self.extra,
             "iterations": self.iterations,
         }
