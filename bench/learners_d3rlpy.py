@@ -32,10 +32,8 @@ the batch of 256 (F forward, F+B forward with backward; a 2×256 net on 17–23 
 
 Ours also evaluates both critics as one batched ensemble (``baddbmm``), d3rlpy as a loop over two modules.
 
-Measured (25 rounds of 50 updates; load average 5.8–6.9 on the 2 cores from other jobs, so the wall-clock figures
-are about half of an idle machine's): AWAC ours 39.3/s, d3rlpy 24.7/s, 1.59× (per CPU second 66.6 and 40.0, 1.67×);
-IQL ours 37.4/s, d3rlpy 25.0/s, 1.50× (66.3 and 40.8, 1.63×). GFLOP per update: AWAC 0.508 and 0.615, IQL 0.539
-and 0.646. Goal: ≥ 2× d3rlpy for both — not reached.
+Goal: ≥ 2× d3rlpy for both. The measured figures, with their dates, commits and load, and a profile of what bounds
+them, are in docs/results.md ("make bench").
 
 Run:  make bench-d3rlpy   (or .venv-d3rlpy/bin/python bench/learners_d3rlpy.py [--updates 50] [--rounds 15])
 d3rlpy pins gymnasium==1.0.0, so it lives in its own venv (``.venv-d3rlpy``, made by that target); ``make bench``
