@@ -90,6 +90,12 @@ STABILITY_KEY = "eval_return" + LAST_STD_SUFFIX
 has fewer; :func:`shiftrl.evaluation.last_iterations_std`)."""
 
 
+def _check_one_of(name: str, value: object, choices: Any) -> None:
+    """Raise one line naming the field unless ``value`` is one of the ``Literal`` ``choices``."""
+    if value not in get_args(choices):
+        raise ValueError(f"{name}: expected one of {', '.join(get_args(choices))}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class DataUse:
     """Which data the learner trains on (Algorithm 2 line 7)."""
@@ -166,8 +172,7 @@ class MethodSpec:
     """:data:`Fit`: the configured offline learner (every method but ``bc``) or behaviour cloning."""
 
     def __post_init__(self) -> None:
-        if self.fit not in get_args(Fit):
-            raise ValueError(f"fit: expected one of {', '.join(get_args(Fit))}, got {self.fit!r}")
+        _check_one_of("fit", self.fit, Fit)
 
     @property
     def use_source(self) -> bool:
@@ -497,11 +502,7 @@ class TransferConfig:
         for name in ("iterations", "initial_learner_steps", "learner_steps_per_iteration"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected a non-negative integer, got {getattr(self, name)}")
-        if self.learner_steps_from not in get_args(LearnerStepsFrom):
-            raise ValueError(
-                f"learner_steps_from: expected one of {', '.join(get_args(LearnerStepsFrom))}, "
-                f"got {self.learner_steps_from!r}"
-            )
+        _check_one_of("learner_steps_from", self.learner_steps_from, LearnerStepsFrom)
         if self.learner not in ("awac", "iql"):
             raise ValueError(f"learner: unknown learner {self.learner!r} (valid: awac, iql)")
 

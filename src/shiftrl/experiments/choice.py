@@ -239,10 +239,10 @@ def choose(
     """The rule on every task, and the recommended candidate (None if no candidate has a record anywhere)."""
     rule = Rule() if rule is None else rule
     extra = {*rule.collecting, *((rule.floor,) if rule.floor is not None else ())}
+    collecting = set(rule.collecting)  # only their collisions' CI is read (_verdict)
     results = []
     for task in tasks:
         pooled = _pooled(task, root, {*candidates, *baselines, *extra, *task.same_as.values()})
-        collecting = set(rule.collecting)  # only their collisions' CI is read (_verdict)
         base = {m: _summary(pooled[m], task.metric, m in collecting) for m in baselines if m in pooled}
         best = max(base, key=lambda m: base[m].mean) if base else None
         cands: dict[str, Summary | None] = {}
