@@ -261,6 +261,9 @@ def test_mean_episode_length_counts_every_end_and_an_unfinished_episode() -> Non
     assert mean_episode_length(_ends([0, 0, 1, 0, 0, 0], [0, 0, 0, 0, 0, 1])) == 3.0  # 6 transitions, 2 ends
     assert mean_episode_length(_ends([0, 1, 0, 0], [0, 0, 0, 0])) == 2.0  # the data stop inside the 2nd episode
     assert mean_episode_length(_ends([0, 0, 0], [0, 0, 0])) == 3.0
+    # Episode ids, where present, split the data: 4 transitions in ids 7, 7, 9, 9 are 2 episodes with no end flag.
+    ids = replace(_ends([0, 0, 0, 0], [0, 0, 0, 0]), episode_ids=np.array([7, 7, 9, 9]))
+    assert mean_episode_length(ids) == 2.0
     empty = TransitionDataset(
         observations=np.zeros((0, 4), np.float32),
         actions=np.zeros(0, np.int64),

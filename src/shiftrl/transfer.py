@@ -398,13 +398,11 @@ is what one Acrobot probe needed (docs/method.md, "How many learner updates"); a
 
 
 def mean_episode_length(data: TransitionDataset) -> float:
-    """Transitions per episode in ``data``: its length over the number of episode ends (terminations or
-    truncations, and one more if the data stop inside an episode)."""
-    ends = np.asarray(data.terminations, dtype=bool) | np.asarray(data.truncations, dtype=bool)
-    n = len(ends)
-    if n == 0:
+    """Transitions per episode in ``data``, episodes as :meth:`TransitionDataset.episode_boundaries` splits them (by
+    ``episode_ids`` when present, else at terminations and truncations; an unfinished last episode counts)."""
+    if len(data) == 0:
         raise ValueError("mean_episode_length: the dataset is empty")
-    return n / (int(ends.sum()) + (0 if ends[-1] else 1))
+    return len(data) / (len(data.episode_boundaries()) - 1)
 
 
 def horizon_learner_steps(gamma: float, tau: float, episode_length: float) -> int:
