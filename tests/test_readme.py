@@ -81,6 +81,9 @@ def test_every_readme_example_runs(tmp_path: Path) -> None:
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT / "src"), env.get("PYTHONPATH")]))
     env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])  # this venv's shiftrl
     env["MPLBACKEND"] = "Agg"  # reports draw figures; no display here
+    # One torch thread, as conftest gives the tests: the README's Python blocks run at torch's default (the cores),
+    # and beside another xdist worker two threads contend for one core (the quick start's block: 43 s, not 3 s).
+    env["OMP_NUM_THREADS"] = "1"
     for line, language, script in _runnable():
         command = (
             ["bash", "-e", "-o", "pipefail", "-c", script] if language == "bash" else [sys.executable, "-c", script]
