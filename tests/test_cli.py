@@ -14,6 +14,7 @@ import typer
 from typer.testing import CliRunner
 
 from shiftrl.cli import app
+from shiftrl.experiments.gridworld import PRESETS as GRID_PRESETS
 from shiftrl.transfer import MAIN_METHODS, METHOD_INFO, METHODS, RECOMMENDED
 
 runner = CliRunner()
@@ -184,6 +185,11 @@ def test_config_describes_every_field() -> None:
             "GraphConfig.policy_support: expected at most the number of actions (4), got 5.0",
         ),
         (("--set", "transfer.graph.policy_support_when=never"), "'transfer.graph.policy_support_when': expected"),
+        (
+            ("--set", "transfer.learner_steps_from=horizon", "--set", "transfer.learner_steps_per_iteration=9"),
+            "--set transfer.learner_steps_per_iteration: read only at transfer.learner_steps_from=budget, and this "
+            "config's is 'horizon' (the default: the step counts follow from the data); add --set",
+        ),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, args: tuple[str, ...], message: str) -> None:
@@ -193,6 +199,20 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, args: tuple[str, ...
     assert len(lines) == 1 and message in lines[0], err
     assert "Traceback" not in out + err
     assert not (tmp_path / "o" / "runs").exists()  # nothing ran, nothing half-written
+
+
+def test_a_budget_the_runs_would_not_read_is_an_error_also_in_a_config_file(tmp_path: Path) -> None:
+    toml = tmp_path / "o.toml"
+    toml.write_text("[transfer]\ninitial_learner_steps = 9\n")
+    code, out, err = invoke("gridworld", "--preset", "quick", "--config", str(toml), "--out", str(tmp_path / "o"))
+    assert code == 2 and err.strip().splitlines() == [
+        f"shiftrl: error: {toml}: transfer.initial_learner_steps: read only at transfer.learner_steps_from=budget, "
+        "and this config's is 'horizon' (the default: the step counts follow from the data); add --set "
+        "transfer.learner_steps_from=budget to use a fixed budget"
+    ], err
+    assert not (tmp_path / "o").exists()
+    assert GRID_PRESETS["quick"].transfer.learner_steps_from == "horizon"
+    assert GRID_PRESETS["smoke"].transfer.learner_steps_from == "budget"  # which is why the smoke runs take its budget
 
 
 def test_layout_file_errors(tmp_path: Path) -> None:

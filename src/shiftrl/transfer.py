@@ -450,17 +450,20 @@ class TransferConfig:
     iql: IQLConfig = field(default_factory=IQLConfig)
     """IQL hyper-parameters (used when ``learner == "iql"``)."""
     initial_learner_steps: int = 5000
-    """Gradient steps on the initial data, before the first collection (so every method collects with a trained policy)."""
+    """Gradient steps on the initial data, before the first collection (so every method collects with a trained
+    policy). Read only when ``learner_steps_from == "budget"``."""
     learner_steps_per_iteration: int = 2000
-    """Gradient steps after each iteration's collection (training continues from the previous weights)."""
-    learner_steps_from: LearnerStepsFrom = added_field("budget")
-    """Where the two step counts above come from. ``"budget"``: those two fields. ``"horizon"``: the data and the
+    """Gradient steps after each iteration's collection (training continues from the previous weights). Read only
+    when ``learner_steps_from == "budget"``."""
+    learner_steps_from: LearnerStepsFrom = added_field("horizon", legacy="budget")
+    """Where the learner's step counts come from. ``"horizon"`` (the default since 2026-12-22): the data and the
     learner's γ and τ (:func:`horizon_learner_steps`): ⌈H/τ⌉ steps on the initial data and a quarter of that after
-    each collection, with H = min(1/(1 − γ), the source data's mean episode length); the two fields are then not
-    read, and the record states the counts used. The same counts for every method of a comparison. Why: a Polyak
-    target critic moves by τ per step, so a reward needs about 1/τ steps per step of bootstrapping; on Acrobot
-    the quick preset's 1,500 + 500 steps left the critics' Q at a seventh of the returns and every method that
-    trains on target data at −500 (docs/method.md, "How many learner updates")."""
+    each collection, with H = min(1/(1 − γ), the source data's mean episode length); the record states the counts
+    used. ``"budget"``: the two fields above (every record made before the default changed, and the smoke presets,
+    which test the plumbing). The same counts for every method of a comparison. Why: a Polyak target critic moves
+    by τ per step, so a reward needs about 1/τ steps per step of bootstrapping; on Acrobot the quick preset's
+    budget of 1,500 + 500 steps left the critics' Q at a seventh of the returns and every method that trains on
+    target data at −500 (docs/method.md, "How many learner updates")."""
     classifier: ClassifierConfig = field(default_factory=ClassifierConfig)
     """Domain classifiers q_SA, q_SAS (eq. 2)."""
     graph: GraphConfig = field(default_factory=GraphConfig)

@@ -105,6 +105,7 @@ PRESETS: dict[str, CustomConfig] = {
             initial_learner_steps=50,
             learner_steps_per_iteration=20,
             eval_episodes=2,
+            learner_steps_from="budget",  # the plumbing at a tiny fixed budget, not the data's horizon
             awac=AWACConfig(hidden_sizes=(32, 32)),
             classifier=ClassifierConfig(hidden_sizes=(32, 32), steps=50, update_steps=20),
         )

@@ -334,6 +334,7 @@ PRESETS: dict[str, GridworldConfig] = {
             initial_learner_steps=50,
             learner_steps_per_iteration=20,
             eval_episodes=1,
+            learner_steps_from="budget",  # the plumbing at a tiny fixed budget, not the data's horizon
             classifier=ClassifierConfig(hidden_sizes=(32, 32), steps=50, update_steps=20),
             awac=replace(GRID_AWAC, hidden_sizes=(32, 32)),
         ),

@@ -650,6 +650,7 @@ PRESETS: dict[str, MuJoCoConfig] = {
             initial_learner_steps=20,
             learner_steps_per_iteration=10,
             eval_episodes=1,
+            learner_steps_from="budget",  # the plumbing at a tiny fixed budget, not the data's horizon
             classifier=ClassifierConfig(hidden_sizes=(32, 32), batch_size=64, steps=30, update_steps=10),
             awac=AWACConfig(hidden_sizes=(32, 32), batch_size=32),
         ),

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from shiftrl.config import resolve, to_dict
+from shiftrl.config import load_overrides_toml, resolve, to_dict
 from shiftrl.experiments.runner import RunSpec, run_sweep
 
 __all__ = [
@@ -70,6 +70,36 @@ def presets_of(name: str) -> Mapping[str, Any]:
     return _experiment(name).presets
 
 
+_BUDGET_FIELDS = ("transfer.initial_learner_steps", "transfer.learner_steps_per_iteration")
+
+
+def _keys(tree: Mapping[str, Any], prefix: str = "") -> list[str]:
+    out: list[str] = []
+    for name, value in tree.items():
+        out += _keys(value, f"{prefix}{name}.") if isinstance(value, Mapping) else [f"{prefix}{name}"]
+    return out
+
+
+def _check_budget_keys(config: Any, overrides: Sequence[str], config_file: str | Path | None) -> None:
+    """A learner step budget the runs would not read is an error, not a silent no-op: at ``learner_steps_from =
+    "horizon"`` (the default) the step counts come from the data."""
+    transfer = getattr(config, "transfer", None)
+    if transfer is None or getattr(transfer, "learner_steps_from", "budget") == "budget":
+        return
+    keys = [text.split("=", 1)[0].strip() for text in overrides]
+    sources = [f"--set {key}" for key in keys]
+    if config_file is not None:
+        file_keys = _keys(load_overrides_toml(config_file))
+        keys, sources = keys + file_keys, sources + [f"{config_file}: {key}" for key in file_keys]
+    for key, where in zip(keys, sources, strict=True):
+        if key in _BUDGET_FIELDS:
+            raise ValueError(
+                f"{where}: read only at transfer.learner_steps_from=budget, and this config's is "
+                f"{transfer.learner_steps_from!r} (the default: the step counts follow from the data); "
+                "add --set transfer.learner_steps_from=budget to use a fixed budget"
+            )
+
+
 def run_experiment(
     exp: Experiment,
     *,
@@ -103,6 +133,7 @@ def run_experiment(
 
         tb.check_tensorboard()
     config = resolve(base if base is not None else exp.presets[preset], file=config_file, overrides=overrides)
+    _check_budget_keys(config, overrides, config_file)
     if expand is not None:
         specs = expand(config, methods, seeds)
     else:
