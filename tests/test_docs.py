@@ -19,9 +19,11 @@ import json
 import re
 import shutil
 from pathlib import Path
+from unittest import mock
 
 import matplotlib
 import pytest
+from matplotlib.figure import Figure
 
 matplotlib.use("Agg")  # the reports draw figures; no display here
 
@@ -98,13 +100,21 @@ def _regenerated(sweep: str, tmp_root: Path) -> Path:
     copy = tmp_root / sweep
     shutil.copytree(source, copy)
     sweep_config = json.loads((source / "config.json").read_text(encoding="utf-8"))["sweep"]
-    if sweep_config.get("experiment") == "choice":  # the rule on the other sweeps' records, read where they are
-        from shiftrl.experiments.choice import report
+    # The figures are drawn but not rendered: this test compares tables and CSVs, never PNG bytes, and rendering
+    # was half its time (cProfile, 2026-12-22: savefig 25 of 54 s). tests/test_report.py renders them.
+    with mock.patch.object(Figure, "savefig", _no_render):
+        if sweep_config.get("experiment") == "choice":  # the rule on the other sweeps' records, read where they are
+            from shiftrl.experiments.choice import report
 
-        report(copy, runs_root=RUNS)
-    else:
-        rebuild_report(copy)
+            report(copy, runs_root=RUNS)
+        else:
+            rebuild_report(copy)
     return copy
+
+
+def _no_render(self: Figure, fname: object, *args: object, **kwargs: object) -> None:
+    if isinstance(fname, (str, Path)):
+        Path(fname).write_bytes(b"")
 
 
 @pytest.fixture(scope="module")
