@@ -125,16 +125,24 @@ def test_sweep_layout_and_byte_identical_outputs(tmp_path: Path) -> None:
     assert records[0]["iterations"][0]["iteration"] == 0
 
 
-@pytest.mark.exclusive  # Ray gives its raylet 30 s to start: under xdist no other test runs beside it
-def test_local_ray_and_inline_backends_give_identical_results(tmp_path: Path) -> None:
-    pytest.importorskip("ray")
+def test_local_and_inline_backends_give_identical_results(tmp_path: Path) -> None:
     specs = _specs(range(2))
     _sweep(tmp_path / "inline", specs)
     # progress=True also drives the per-iteration display through the workers' progress queue.
     _sweep(tmp_path / "local", specs, backend="local", workers=2, progress=True)
-    _sweep(tmp_path / "ray", specs, backend="ray", workers=2)
     reference = (tmp_path / "inline" / "results.json").read_bytes()
     assert (tmp_path / "local" / "results.json").read_bytes() == reference
+
+
+# Only the Ray part runs alone: the local pool above has no wall-clock limit, and an exclusive test idles the other
+# xdist worker for as long as it runs.
+@pytest.mark.exclusive  # Ray gives its raylet 30 s to start: under xdist no other test runs beside it
+def test_ray_and_inline_backends_give_identical_results(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    specs = _specs(range(2))
+    _sweep(tmp_path / "inline", specs)
+    _sweep(tmp_path / "ray", specs, backend="ray", workers=2)
+    reference = (tmp_path / "inline" / "results.json").read_bytes()
     assert (tmp_path / "ray" / "results.json").read_bytes() == reference
 
 
