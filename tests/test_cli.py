@@ -204,7 +204,7 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, args: tuple[str, ...
 def test_a_budget_the_runs_would_not_read_is_an_error_also_in_a_config_file(tmp_path: Path) -> None:
     toml = tmp_path / "o.toml"
     toml.write_text("[transfer]\ninitial_learner_steps = 9\n")
-    code, out, err = invoke("gridworld", "--preset", "quick", "--config", str(toml), "--out", str(tmp_path / "o"))
+    code, _, err = invoke("gridworld", "--preset", "quick", "--config", str(toml), "--out", str(tmp_path / "o"))
     assert code == 2 and err.strip().splitlines() == [
         f"shiftrl: error: {toml}: transfer.initial_learner_steps: read only at transfer.learner_steps_from=budget, "
         "and this config's is 'horizon' (the default: the step counts follow from the data); add --set "
