@@ -24,24 +24,29 @@ torch.set_num_threads(1)
 
 LONGEST_FIRST = (
     "test_learners_behaviour.py",
-    "test_readme.py",  # one test: the README's examples in subprocesses
     "test_transfer.py",
+    "test_readme.py",  # one test: the README's examples in subprocesses
     "test_cli.py",
     "test_interrupt.py",  # sleeps, and its sweep tests run alone
-    "test_docs.py",
-    "test_runner.py",  # starts a local Ray: long in wall time
     "test_highway_experiment.py",
+    "test_runner.py",  # starts a local Ray: long in wall time
     "test_highway_fast_sim.py",
-    "test_pool.py",
+    "test_learner_options.py",
     "test_mujoco_experiment.py",
+    "test_docs.py",
     "test_cli_own_data.py",
-    "test_graph.py",
-    "test_classifiers.py",
+    "test_cli_classic.py",
     "test_learners_core.py",
+    "test_classifiers.py",
+    "test_highway_env.py",
+    "test_learners_bc.py",
+    "test_pool.py",
     "test_policies.py",
+    "test_graph.py",
 )
-"""Test files by decreasing run time (measured 2026-12-22, docs/results.md); the others keep pytest's order after
-them. Only the order changes: a file missing here or renamed runs all the same."""
+"""Test files by decreasing run time (JUnit times of a run under load, 2026-12-22 at `ecc8c2a`, with test_docs and
+test_readme as measured alone after `4829ea1` and `dcc404b`); the others keep pytest's order after them. Only
+the order changes: a file missing here or renamed runs all the same."""
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
