@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from shiftrl.config import load_overrides_toml, resolve, to_dict
+from shiftrl.config import load_overrides_toml, parse_override, resolve, to_dict
 from shiftrl.experiments.runner import RunSpec, run_sweep
 
 __all__ = [
@@ -86,12 +86,10 @@ def _check_budget_keys(config: Any, overrides: Sequence[str], config_file: str |
     transfer = getattr(config, "transfer", None)
     if transfer is None or getattr(transfer, "learner_steps_from", "budget") == "budget":
         return
-    keys = [text.split("=", 1)[0].strip() for text in overrides]
-    sources = [f"--set {key}" for key in keys]
+    named = [(key, f"--set {key}") for key, _ in map(parse_override, overrides)]
     if config_file is not None:
-        file_keys = _keys(load_overrides_toml(config_file))
-        keys, sources = keys + file_keys, sources + [f"{config_file}: {key}" for key in file_keys]
-    for key, where in zip(keys, sources, strict=True):
+        named += [(key, f"{config_file}: {key}") for key in _keys(load_overrides_toml(config_file))]
+    for key, where in named:
         if key in _BUDGET_FIELDS:
             raise ValueError(
                 f"{where}: read only at transfer.learner_steps_from=budget, and this config's is "
