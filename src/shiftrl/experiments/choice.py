@@ -42,7 +42,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ChoiceTask", "Rule", "TaskResult", "choose", "load_choice", "load_rule", "report"]
+__all__ = [
+    "ChoiceTask",
+    "Rule",
+    "Summary",
+    "TaskResult",
+    "choose",
+    "load_choice",
+    "load_rule",
+    "pool_records",
+    "report",
+    "summarise",
+]
 
 COLLISIONS = "collisions"
 """The record field compared between candidates that hold on as many tasks (falls, on MuJoCo)."""
@@ -146,7 +157,7 @@ def load_rule(out: Path) -> Rule:
     return Rule(floor, tuple(collecting))
 
 
-def _pooled(task: ChoiceTask, root: Path, methods: set[str]) -> dict[str, dict[int, dict[str, Any]]]:
+def pool_records(task: ChoiceTask, root: Path, methods: set[str]) -> dict[str, dict[int, dict[str, Any]]]:
     """method → seed → record of ``methods``, over the task's sweeps (a repeated run must agree on the metric);
     other methods' records are not read (a sweep may hold a variant under an ablation's name)."""
     from shiftrl.report import load_records
@@ -174,7 +185,7 @@ def _pooled(task: ChoiceTask, root: Path, methods: set[str]) -> dict[str, dict[i
     return out
 
 
-def _summary(records: Mapping[int, Mapping[str, Any]], metric: str, collision_ci: bool = False) -> Summary:
+def summarise(records: Mapping[int, Mapping[str, Any]], metric: str, collision_ci: bool = False) -> Summary:
     """Mean and CI of ``metric``, mean collisions, and (``collision_ci``: a collecting method of the rule) their
     CI's upper end; the other methods' collisions need no bootstrap."""
     from shiftrl.report import mean_ci
@@ -242,15 +253,15 @@ def choose(
     collecting = set(rule.collecting)  # only their collisions' CI is read (_verdict)
     results = []
     for task in tasks:
-        pooled = _pooled(task, root, {*candidates, *baselines, *extra, *task.same_as.values()})
-        base = {m: _summary(pooled[m], task.metric, m in collecting) for m in baselines if m in pooled}
+        pooled = pool_records(task, root, {*candidates, *baselines, *extra, *task.same_as.values()})
+        base = {m: summarise(pooled[m], task.metric, m in collecting) for m in baselines if m in pooled}
         best = max(base, key=lambda m: base[m].mean) if base else None
         cands: dict[str, Summary | None] = {}
         for m in candidates:
             source = task.same_as.get(m, m)
-            cands[m] = _summary(pooled[source], task.metric, m in collecting) if source in pooled else None
+            cands[m] = summarise(pooled[source], task.metric, m in collecting) if source in pooled else None
         others = {
-            m: _summary(pooled[m], task.metric, m in collecting)
+            m: summarise(pooled[m], task.metric, m in collecting)
             for m in sorted(extra - set(baselines) - set(candidates))
             if m in pooled
         }

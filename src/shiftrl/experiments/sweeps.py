@@ -196,6 +196,10 @@ def rebuild_report(out: Path) -> dict[str, Path]:
         from shiftrl.experiments.choice import report
 
         return report(out)
+    if name == "variant_choice":  # no runs of its own: one setting's default chosen between variants' sweeps
+        from shiftrl.experiments import variant_choice
+
+        return variant_choice.report(out)
     if name == "learner_quality":  # bench/learner_quality.py's records: learners on source data, no sweep spec
         from shiftrl.experiments import learner_quality
 

@@ -1,0 +1,205 @@
+"""One setting's default chosen between its variants by a stated rule: ``shiftrl report docs/runs/<dir>``.
+
+A *variant choice directory* holds no runs of its own, like a choice directory (:mod:`shiftrl.experiments.choice`).
+Its ``config.json`` names a setting (a config key every method reads, such as ``transfer.target_ratio``), the
+variants compared (the first is the incumbent, today's default), the methods whose results the setting changes, and
+per development task the sweep directories (siblings of this directory) that hold each variant's records. The
+report applies the rule and writes ``table.md``:
+
+* in each (task, method) cell a variant **loses** if its mean ``metric`` is below the lower end of the 95% bootstrap
+  CI of another variant's mean, or **collides** if its mean collisions exceed the upper end of another variant's
+  CI of mean collisions (a cell is lost once, by the first condition it fails);
+* the chosen variant loses the fewest cells; between variants that lose as few, the incumbent, then the first
+  listed.
+
+A cell where a variant has no record counts as lost by that variant (``no record``), so a variant cannot win by
+having been run on fewer tasks.
+
+``config.json``::
+
+    {"sweep": {"experiment": "variant_choice"},
+     "setting": "transfer.target_ratio", "variants": ["0.5", "null"],   # the first: the incumbent
+     "methods": ["darc", "ours"],
+     "tasks": [{"name": "MountainCar", "sweeps": {"0.5": ["mc"], "null": ["mc_union"]},
+                "metric": "final_score"}]}                               # optional (default final_score)
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from shiftrl.experiments.choice import ChoiceTask, Summary, pool_records, summarise
+
+__all__ = [
+    "Cell",
+    "VariantChoice",
+    "VariantTask",
+    "cell_verdicts",
+    "choose_variant",
+    "load_variant_choice",
+    "report",
+]
+
+
+@dataclass(frozen=True)
+class VariantTask:
+    """One development task: per variant, the sweep directories whose records it pools."""
+
+    name: str
+    sweeps: Mapping[str, tuple[str, ...]]
+    metric: str = "final_score"
+
+
+@dataclass(frozen=True)
+class VariantChoice:
+    """The setting, its variants (the first is the incumbent), the methods compared and the tasks."""
+
+    setting: str
+    variants: tuple[str, ...]
+    methods: tuple[str, ...]
+    tasks: tuple[VariantTask, ...]
+
+
+def _field(data: Mapping[str, Any], key: str, kind: type, where: str) -> Any:
+    if key not in data:
+        raise ValueError(f"{where}: missing field {key!r}")
+    value = data[key]
+    if not isinstance(value, kind):
+        raise ValueError(f"{where}.{key}: expected {kind.__name__}, got {value!r}")
+    return value
+
+
+def load_variant_choice(out: Path) -> VariantChoice:
+    """The variant choice of the directory ``out`` (``out/config.json``), checked field by field."""
+    path = Path(out) / "config.json"
+    data = json.loads(path.read_text(encoding="utf-8"))
+    setting = str(_field(data, "setting", str, str(path)))
+    variants = tuple(str(v) for v in _field(data, "variants", list, str(path)))
+    methods = tuple(str(m) for m in _field(data, "methods", list, str(path)))
+    if len(variants) < 2 or len(set(variants)) != len(variants):
+        raise ValueError(f"{path}.variants: expected at least two distinct variants, got {list(variants)}")
+    if not methods:
+        raise ValueError(f"{path}.methods: expected at least one method")
+    tasks = []
+    for i, raw in enumerate(_field(data, "tasks", list, str(path))):
+        where = f"{path}: tasks[{i}]"
+        sweeps = _field(raw, "sweeps", dict, where)
+        if set(sweeps) != set(variants):
+            raise ValueError(f"{where}.sweeps: expected one entry per variant {list(variants)}, got {list(sweeps)}")
+        tasks.append(
+            VariantTask(
+                name=str(_field(raw, "name", str, where)),
+                sweeps={v: tuple(str(s) for s in sweeps[v]) for v in variants},
+                metric=str(raw.get("metric", "final_score")),
+            )
+        )
+    if not tasks:
+        raise ValueError(f"{path}.tasks: expected at least one task")
+    return VariantChoice(setting, variants, methods, tuple(tasks))
+
+
+def _lower(s: Summary) -> float:
+    return s.low if s.low is not None else s.mean
+
+
+def _upper_collisions(s: Summary) -> float | None:
+    if s.collisions is None:
+        return None
+    return s.collisions_high if s.collisions_high is not None else s.collisions
+
+
+def cell_verdicts(summaries: Mapping[str, Summary | None]) -> dict[str, str | None]:
+    """Per variant, the first condition it fails in one (task, method) cell: ``no record``, ``loses`` (its mean is
+    below another variant's lower CI bound), ``collides`` (its mean collisions are above another variant's upper CI
+    bound); None where it fails none."""
+    out: dict[str, str | None] = {}
+    for v, s in summaries.items():
+        others = [o for w, o in summaries.items() if w != v and o is not None]
+        if s is None:
+            out[v] = "no record"
+        elif any(s.mean < _lower(o) for o in others):
+            out[v] = "loses"
+        elif s.collisions is not None and any(
+            (bound := _upper_collisions(o)) is not None and s.collisions > bound for o in others
+        ):
+            out[v] = "collides"
+        else:
+            out[v] = None
+    return out
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One (task, method) cell: each variant's summary and verdict."""
+
+    task: str
+    method: str
+    summaries: Mapping[str, Summary | None]
+    verdicts: Mapping[str, str | None]
+
+
+def choose_variant(choice: VariantChoice, root: Path) -> tuple[list[Cell], dict[str, int], str]:
+    """Every cell's verdicts, the cells each variant loses, and the chosen variant (fewest lost; ties: the
+    incumbent, then the first listed)."""
+    cells = []
+    for task in choice.tasks:
+        pooled = {
+            v: pool_records(ChoiceTask(task.name, task.sweeps[v], task.metric), root, set(choice.methods))
+            for v in choice.variants
+        }
+        for m in choice.methods:
+            summaries = {
+                v: summarise(pooled[v][m], task.metric, collision_ci=True) if m in pooled[v] else None
+                for v in choice.variants
+            }
+            cells.append(Cell(task.name, m, summaries, cell_verdicts(summaries)))
+    lost = {v: sum(c.verdicts[v] is not None for c in cells) for v in choice.variants}
+    fewest = min(lost.values())
+    chosen = next(v for v in choice.variants if lost[v] == fewest)  # the incumbent comes first
+    return cells, lost, chosen
+
+
+def table(choice: VariantChoice, cells: Sequence[Cell], lost: Mapping[str, int], chosen: str) -> str:
+    """Per (task, method): each variant's mean [CI], n, collisions and verdict; then the cells each one loses."""
+    from shiftrl.report import format_ci, format_numbers
+
+    header = ["task", "method", *(f"{choice.setting} = {v}" for v in choice.variants)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * len(choice.variants)) + "|"]
+    for c in cells:
+        row = [c.task, c.method]
+        for v in choice.variants:
+            s = c.summaries[v]
+            if s is None:
+                row.append("no record")
+                continue
+            coll = "" if s.collisions is None else f", {format_numbers(s.collisions)[0]} coll."
+            mark = c.verdicts[v]
+            row.append(f"{format_ci(s.mean, s.low, s.high)} n={s.n}{coll}" + (f": **{mark}**" if mark else ""))
+        lines.append("| " + " | ".join(row) + " |")
+    lines.append("| " + " | ".join(["**cells lost**", "", *(f"{lost[v]} of {len(cells)}" for v in choice.variants)]))
+    lines[-1] += " |"
+    return "\n".join(lines) + f"\n\nChosen by the rule: **{choice.setting} = {chosen}**.\n"
+
+
+def report(out: Path, runs_root: Path | None = None) -> dict[str, Path]:
+    """``shiftrl report`` of a variant choice directory: ``out/table.md``. Sweeps are looked up in ``runs_root``
+    (default: ``out``'s parent, beside the directory under docs/runs/)."""
+    from shiftrl._io import atomic_write_text
+
+    out = Path(out)
+    choice = load_variant_choice(out)
+    root = out.parent if runs_root is None else runs_root
+    cells, lost, chosen = choose_variant(choice, root)
+    intro = (
+        f"# `{choice.setting}`: the default chosen between {', '.join(choice.variants)} by a stated rule\n\n"
+        "In each (task, method) cell a variant **loses** if its mean is below the lower end of the 95% bootstrap "
+        "CI (BCa) of another variant's mean, and **collides** if its mean collisions are above the upper end of "
+        "another variant's CI of mean collisions. The chosen variant loses the fewest cells; a tie keeps the "
+        f"incumbent ({choice.variants[0]}). `coll.`: mean collisions (falls) while collecting, per run.\n\n"
+    )
+    path = atomic_write_text(out / "table.md", intro + table(choice, cells, lost, chosen))
+    return {"table": path}
