@@ -231,6 +231,45 @@ def test_rerun_skips_finished_runs(tmp_path: Path) -> None:
     assert sorted(new) == sorted(s.run_id for s in _specs(range(4)) if s.seed == 3)
 
 
+def test_run_files_say_when_and_with_which_code_and_a_resume_counts_other_code(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from shiftrl import __version__
+    from shiftrl.experiments import runner
+
+    monkeypatch.setattr(runner, "code_provenance", lambda: {"shiftrl": __version__, "commit": "a" * 40})
+    _sweep(tmp_path)
+    files = sorted((tmp_path / "runs").glob("*.json"))
+    payload = json.loads(files[0].read_text())
+    assert payload["code"] == {"shiftrl": __version__, "commit": "a" * 40}
+    assert time.strptime(payload["finished"], "%Y-%m-%dT%H:%M:%SZ")
+    for path, commit in zip(files[:3], ["b" * 40 + "+dirty", "b" * 40 + "+dirty", None], strict=True):
+        edited = json.loads(path.read_text())
+        edited.pop("code") if commit is None else edited["code"].update(commit=commit)
+        path.write_text(json.dumps(edited))
+    stream = io.StringIO()
+    _sweep(tmp_path, stream=stream)
+    assert (
+        "resuming: 6 of 6 runs already finished in "
+        f"{tmp_path} (3 of them made at other code: bbbbbbb+dirty, unrecorded)" in stream.getvalue()
+    )
+    monkeypatch.setattr(runner, "code_provenance", lambda: {"shiftrl": __version__, "commit": ""})
+    stream = io.StringIO()
+    _sweep(tmp_path, stream=stream)  # this process's commit unknown: nothing to compare
+    assert f"runs already finished in {tmp_path}\n" in stream.getvalue()
+
+
+def test_code_provenance_names_this_checkouts_commit() -> None:
+    import shiftrl
+    from shiftrl.experiments.runner import code_provenance
+
+    package = Path(shiftrl.__file__).resolve().parent
+    head = subprocess.run(["git", "-C", str(package), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    assert code_provenance()["commit"].removesuffix("+dirty") == head.stdout.strip()
+
+
 def test_corrupt_and_foreign_run_files_are_reported_and_recomputed(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -333,3 +372,21 @@ def test_concurrent_sweep_in_same_directory_is_refused(tmp_path: Path) -> None:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         with pytest.raises(SweepError, match="another sweep is already running in"):
             _sweep(tmp_path)
+
+
+def test_the_fork_servers_preload_starts_no_thread() -> None:
+    """Forking is safe only from a process whose imports started no thread beyond torch's own (``_pool_context``):
+    the modules preloaded into the fork server, torch._dynamo among them, must leave the thread count as it is."""
+    from shiftrl.experiments.runner import _PRELOAD
+
+    code = (
+        "import importlib, os, sys; import torch\n"
+        "before = len(os.listdir('/proc/self/task'))\n"
+        "for name in sys.argv[1:]: importlib.import_module(name)\n"
+        "print(before, len(os.listdir('/proc/self/task')))"
+    )
+    if not Path("/proc/self/task").is_dir():
+        pytest.skip("no /proc: thread count not readable here")
+    out = subprocess.run([sys.executable, "-c", code, *_PRELOAD], capture_output=True, text=True, check=True)
+    before, after = map(int, out.stdout.split())
+    assert after == before, f"preloading {_PRELOAD} started {after - before} thread(s)"

@@ -14,6 +14,10 @@ iterations``). :func:`run_sweep` executes a list of :class:`RunSpec` and keeps e
 Resume: re-running skips every run whose file is valid for its spec. A file that is not valid JSON, is not
 a run file, or was written for a different config/seed is reported by name (one line) and recomputed.
 
+Provenance: each run file also says when the run finished (``finished``, UTC) and with which code (``code``:
+shiftrl's version and, from a git checkout, the commit, ``+dirty`` with uncommitted changes under the package).
+A run id names a config, not the code, so a resume also reuses runs made at other commits; it says how many.
+
 Backends: ``local`` (default) — a process pool (``forkserver`` with torch preloaded, else ``spawn``; never
 ``fork``), one worker per core; ``ray`` — Ray tasks on ``ray.init(address=...)`` or on a local Ray with the
 machine's cores; ``inline`` — sequentially in this process (debugging). Every backend runs a spec through the same :func:`execute_run`, which limits torch
@@ -57,6 +61,7 @@ import os
 import queue
 import re
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -79,6 +84,7 @@ __all__ = [
     "RunSpec",
     "SweepError",
     "available_cores",
+    "code_provenance",
     "execute_run",
     "grid",
     "load_run_file",
@@ -326,6 +332,28 @@ def _dumps(obj: Any) -> str:
     return json.dumps(obj, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
 
 
+@functools.cache
+def code_provenance() -> dict[str, str]:
+    """The code this process runs: ``{"shiftrl": version, "commit": ...}``. The commit is git's ``HEAD`` of the
+    checkout the package is imported from, with ``+dirty`` if files under the package differ from it, and empty
+    where there is no checkout (an installed wheel) or no git."""
+    from shiftrl import __version__
+
+    package = Path(__file__).resolve().parents[1]
+
+    def git(*args: str) -> str:
+        done = subprocess.run(["git", "-C", str(package), *args], capture_output=True, text=True, timeout=10)
+        return done.stdout.strip() if done.returncode == 0 else ""
+
+    try:
+        commit = git("rev-parse", "HEAD")
+        if commit and git("status", "--porcelain", "--", "."):
+            commit += "+dirty"
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return {"shiftrl": __version__, "commit": commit}
+
+
 def _run_file_payload(spec: RunSpec, record: dict[str, Any], seconds: float) -> dict[str, Any]:
     from shiftrl.report import RUN_FILE_FORMAT
 
@@ -337,7 +365,26 @@ def _run_file_payload(spec: RunSpec, record: dict[str, Any], seconds: float) -> 
         "config": to_dict(spec.config),
         "record": record,
         "wall_seconds": round(seconds, 3),
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "code": code_provenance(),
     }
+
+
+def _other_code(payloads: Sequence[Mapping[str, Any]]) -> str:
+    """`` (K of them made at other code: ...)`` for reused runs whose recorded commit is not this process's; or ''
+    (also where this process's commit is unknown)."""
+    here = code_provenance()["commit"]
+
+    def commit(payload: Mapping[str, Any]) -> str:
+        code = payload.get("code")
+        return str(code.get("commit") or "unrecorded") if isinstance(code, dict) else "unrecorded"
+
+    other = [c for c in map(commit, payloads) if c != here]
+    if not here or not other:
+        return ""
+    short = sorted({c if c == "unrecorded" else c[:7] + ("+dirty" if c.endswith("+dirty") else "") for c in other})
+    shown = ", ".join(short[:3]) + (", ..." if len(short) > 3 else "")
+    return f" ({len(other)} of them made at other code: {shown})"
 
 
 def load_run_file(path: Path, spec: RunSpec | None = None) -> tuple[dict[str, Any] | None, str | None]:
@@ -577,7 +624,8 @@ def run_sweep(
 
         with _Display(len(specs), len(payloads), rich_display=use_rich, stream=stream) as display:
             if payloads:
-                display.message(f"resuming: {len(payloads)} of {len(specs)} runs already finished in {out}")
+                reused = _other_code(list(payloads.values()))
+                display.message(f"resuming: {len(payloads)} of {len(specs)} runs already finished in {out}{reused}")
             if pending:
                 if backend == "inline":
                     _run_inline(run_fn, pending, display, finish)
