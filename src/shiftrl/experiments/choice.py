@@ -48,10 +48,13 @@ __all__ = [
     "Summary",
     "TaskResult",
     "choose",
+    "collisions_upper_bound",
     "load_choice",
     "load_rule",
+    "lower_bound",
     "pool_records",
     "report",
+    "required_field",
     "summarise",
 ]
 
@@ -111,7 +114,8 @@ class Rule:
     bounds (or means, with one seed)."""
 
 
-def _field(data: Mapping[str, Any], key: str, kind: type, where: str) -> Any:
+def required_field(data: Mapping[str, Any], key: str, kind: type, where: str) -> Any:
+    """``data[key]``, checked to be a ``kind``: one line naming ``where.key`` otherwise."""
     if key not in data:
         raise ValueError(f"{where}: missing field {key!r}")
     value = data[key]
@@ -124,15 +128,15 @@ def load_choice(out: Path) -> tuple[list[str], list[str], list[ChoiceTask]]:
     """Candidates, baselines and tasks of the choice directory ``out`` (``out/config.json``)."""
     path = Path(out) / "config.json"
     data = json.loads(path.read_text(encoding="utf-8"))
-    candidates = [str(m) for m in _field(data, "candidates", list, str(path))]
-    baselines = [str(m) for m in _field(data, "baselines", list, str(path))]
+    candidates = [str(m) for m in required_field(data, "candidates", list, str(path))]
+    baselines = [str(m) for m in required_field(data, "baselines", list, str(path))]
     tasks = []
-    for i, raw in enumerate(_field(data, "tasks", list, str(path))):
+    for i, raw in enumerate(required_field(data, "tasks", list, str(path))):
         where = f"{path}: tasks[{i}]"
         tasks.append(
             ChoiceTask(
-                name=str(_field(raw, "name", str, where)),
-                sweeps=tuple(str(s) for s in _field(raw, "sweeps", list, where)),
+                name=str(required_field(raw, "name", str, where)),
+                sweeps=tuple(str(s) for s in required_field(raw, "sweeps", list, where)),
                 metric=str(raw.get("metric", "final_score")),
                 where=dict(raw.get("where", {})),
                 budget_free=tuple(str(m) for m in raw.get("budget_free", ())),
@@ -210,11 +214,13 @@ def summarise(records: Mapping[int, Mapping[str, Any]], metric: str, collision_c
     )
 
 
-def _lower(s: Summary) -> float:
+def lower_bound(s: Summary) -> float:
+    """The lower end of the mean's CI (the mean itself, with one seed)."""
     return s.low if s.low is not None else s.mean
 
 
-def _upper_collisions(s: Summary) -> float | None:
+def collisions_upper_bound(s: Summary) -> float | None:
+    """The upper end of the mean collisions' CI (the mean, with one seed; None: not measured)."""
     if s.collisions is None:
         return None
     return s.collisions_high if s.collisions_high is not None else s.collisions
@@ -226,15 +232,15 @@ def _verdict(
     """The first condition candidate ``m`` fails (None: it holds)."""
     if s is None:
         return "no record"
-    if best is not None and s.mean < _lower(best):
+    if best is not None and s.mean < lower_bound(best):
         return "below"
     if rule.floor is not None and rule.floor != m and rule.floor in summaries:
-        if s.mean < _lower(summaries[rule.floor]):
+        if s.mean < lower_bound(summaries[rule.floor]):
             return "below floor"
     for other in rule.collecting:
         if other == m or other not in summaries or s.collisions is None:
             continue
-        bound = _upper_collisions(summaries[other])
+        bound = collisions_upper_bound(summaries[other])
         if bound is not None and s.collisions > bound:
             return "collides"
     return None

@@ -30,9 +30,16 @@ import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from shiftrl.experiments.choice import ChoiceTask, Summary, pool_records, summarise
+from shiftrl.experiments.choice import (
+    ChoiceTask,
+    Summary,
+    collisions_upper_bound,
+    lower_bound,
+    pool_records,
+    required_field,
+    summarise,
+)
 
 __all__ = [
     "Cell",
@@ -64,35 +71,26 @@ class VariantChoice:
     tasks: tuple[VariantTask, ...]
 
 
-def _field(data: Mapping[str, Any], key: str, kind: type, where: str) -> Any:
-    if key not in data:
-        raise ValueError(f"{where}: missing field {key!r}")
-    value = data[key]
-    if not isinstance(value, kind):
-        raise ValueError(f"{where}.{key}: expected {kind.__name__}, got {value!r}")
-    return value
-
-
 def load_variant_choice(out: Path) -> VariantChoice:
     """The variant choice of the directory ``out`` (``out/config.json``), checked field by field."""
     path = Path(out) / "config.json"
     data = json.loads(path.read_text(encoding="utf-8"))
-    setting = str(_field(data, "setting", str, str(path)))
-    variants = tuple(str(v) for v in _field(data, "variants", list, str(path)))
-    methods = tuple(str(m) for m in _field(data, "methods", list, str(path)))
+    setting = str(required_field(data, "setting", str, str(path)))
+    variants = tuple(str(v) for v in required_field(data, "variants", list, str(path)))
+    methods = tuple(str(m) for m in required_field(data, "methods", list, str(path)))
     if len(variants) < 2 or len(set(variants)) != len(variants):
         raise ValueError(f"{path}.variants: expected at least two distinct variants, got {list(variants)}")
     if not methods:
         raise ValueError(f"{path}.methods: expected at least one method")
     tasks = []
-    for i, raw in enumerate(_field(data, "tasks", list, str(path))):
+    for i, raw in enumerate(required_field(data, "tasks", list, str(path))):
         where = f"{path}: tasks[{i}]"
-        sweeps = _field(raw, "sweeps", dict, where)
+        sweeps = required_field(raw, "sweeps", dict, where)
         if set(sweeps) != set(variants):
             raise ValueError(f"{where}.sweeps: expected one entry per variant {list(variants)}, got {list(sweeps)}")
         tasks.append(
             VariantTask(
-                name=str(_field(raw, "name", str, where)),
+                name=str(required_field(raw, "name", str, where)),
                 sweeps={v: tuple(str(s) for s in sweeps[v]) for v in variants},
                 metric=str(raw.get("metric", "final_score")),
             )
@@ -100,16 +98,6 @@ def load_variant_choice(out: Path) -> VariantChoice:
     if not tasks:
         raise ValueError(f"{path}.tasks: expected at least one task")
     return VariantChoice(setting, variants, methods, tuple(tasks))
-
-
-def _lower(s: Summary) -> float:
-    return s.low if s.low is not None else s.mean
-
-
-def _upper_collisions(s: Summary) -> float | None:
-    if s.collisions is None:
-        return None
-    return s.collisions_high if s.collisions_high is not None else s.collisions
 
 
 def cell_verdicts(summaries: Mapping[str, Summary | None]) -> dict[str, str | None]:
@@ -121,10 +109,10 @@ def cell_verdicts(summaries: Mapping[str, Summary | None]) -> dict[str, str | No
         others = [o for w, o in summaries.items() if w != v and o is not None]
         if s is None:
             out[v] = "no record"
-        elif any(s.mean < _lower(o) for o in others):
+        elif any(s.mean < lower_bound(o) for o in others):
             out[v] = "loses"
         elif s.collisions is not None and any(
-            (bound := _upper_collisions(o)) is not None and s.collisions > bound for o in others
+            (bound := collisions_upper_bound(o)) is not None and s.collisions > bound for o in others
         ):
             out[v] = "collides"
         else:
