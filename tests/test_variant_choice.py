@@ -70,7 +70,9 @@ def test_the_variant_losing_fewer_cells_is_chosen_and_a_tie_keeps_the_incumbent(
         ("two", "ours", {"0.5": "no record", "null": None}),  # a variant cannot win by running less
     ]
     assert lost == {"0.5": 1, "null": 1} and chosen == "0.5"  # the tie keeps the incumbent
-    table = rebuild_report(tmp_path / "share_choice")["table"].read_text(encoding="utf-8")
+    written = rebuild_report(tmp_path / "share_choice")
+    assert written["figure"].read_bytes().startswith(b"\x89PNG")
+    table = written["table"].read_text(encoding="utf-8")
     assert "| **cells lost** |  | 1 of 4 | 1 of 4 |" in table
     assert "Chosen by the rule: **transfer.target_ratio = 0.5**." in table
 

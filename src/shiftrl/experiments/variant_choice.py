@@ -4,7 +4,8 @@ A *variant choice directory* holds no runs of its own, like a choice directory (
 Its ``config.json`` names a setting (a config key every method reads, such as ``transfer.target_ratio``), the
 variants compared (the first is the incumbent, today's default), the methods whose results the setting changes, and
 per development task the sweep directories (siblings of this directory) that hold each variant's records. The
-report applies the rule and writes ``table.md``:
+report applies the rule and writes ``table.md`` and ``variants.png`` (each method's mean and CI under every variant,
+side by side):
 
 * in each (task, method) cell a variant **loses** if its mean ``metric`` is below the lower end of the 95% bootstrap
   CI of another variant's mean, or **collides** if its mean collisions exceed the upper end of another variant's
@@ -30,6 +31,8 @@ import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from shiftrl.experiments.choice import (
     ChoiceTask,
@@ -126,6 +129,7 @@ class Cell:
 
     task: str
     method: str
+    metric: str
     summaries: Mapping[str, Summary | None]
     verdicts: Mapping[str, str | None]
 
@@ -144,7 +148,7 @@ def choose_variant(choice: VariantChoice, root: Path) -> tuple[list[Cell], dict[
                 v: summarise(pooled[v][m], task.metric, collision_ci=True) if m in pooled[v] else None
                 for v in choice.variants
             }
-            cells.append(Cell(task.name, m, summaries, cell_verdicts(summaries)))
+            cells.append(Cell(task.name, m, task.metric, summaries, cell_verdicts(summaries)))
     lost = {v: sum(c.verdicts[v] is not None for c in cells) for v in choice.variants}
     fewest = min(lost.values())
     chosen = next(v for v in choice.variants if lost[v] == fewest)  # the incumbent comes first
@@ -173,6 +177,45 @@ def table(choice: VariantChoice, cells: Sequence[Cell], lost: Mapping[str, int],
     return "\n".join(lines) + f"\n\nChosen by the rule: **{choice.setting} = {chosen}**.\n"
 
 
+def plot(choice: VariantChoice, cells: Sequence[Cell], out_png: Path) -> Path:
+    """One panel per task: each method's mean and 95% CI under every variant, side by side (a lost cell's marker
+    hollow). Written atomically; returns the path."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from shiftrl._io import atomic_write_bytes
+    from shiftrl.report import png_bytes
+
+    tasks = list(dict.fromkeys(c.task for c in cells))
+    fig = Figure(figsize=(3.6 * len(tasks), 0.45 * len(choice.methods) + 1.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(tasks), squeeze=False, sharey=True)[0]
+    offsets = np.linspace(-0.2, 0.2, len(choice.variants))
+    for ax, task in zip(axes, tasks, strict=True):
+        for row, cell in enumerate(c for c in cells if c.task == task):
+            for j, variant in enumerate(choice.variants):
+                s = cell.summaries[variant]
+                if s is None:
+                    continue
+                low = s.mean if s.low is None else s.low
+                high = s.mean if s.high is None else s.high
+                y = row + offsets[j]
+                ax.plot([low, high], [y, y], color=f"C{j}", linewidth=1.5)
+                lost = cell.verdicts[variant] is not None
+                ax.plot(s.mean, y, "o", color=f"C{j}", markerfacecolor="white" if lost else f"C{j}", markersize=5)
+        ax.set_title(task, fontsize="medium")
+        ax.set_xlabel(cells[0].metric.replace("_", " ") if cells else "")
+        ax.grid(True, axis="x", alpha=0.3)
+    axes[0].set_yticks(range(len(choice.methods)), list(choice.methods))
+    axes[0].invert_yaxis()
+    for j, variant in enumerate(choice.variants):  # legend entries of their own: a row's marker may be hollow
+        axes[0].plot([], [], "o-", color=f"C{j}", markersize=5, label=f"{choice.setting} = {variant}")
+    axes[0].legend(loc="best", fontsize="small")
+    fig.suptitle("mean and 95% CI; hollow: the cell is lost", fontsize="small")
+    atomic_write_bytes(out_png, png_bytes(fig))
+    return out_png
+
+
 def report(out: Path, runs_root: Path | None = None) -> dict[str, Path]:
     """``shiftrl report`` of a variant choice directory: ``out/table.md``. Sweeps are looked up in ``runs_root``
     (default: ``out``'s parent, beside the directory under docs/runs/)."""
@@ -190,4 +233,4 @@ def report(out: Path, runs_root: Path | None = None) -> dict[str, Path]:
         f"incumbent ({choice.variants[0]}). `coll.`: mean collisions (falls) while collecting, per run.\n\n"
     )
     path = atomic_write_text(out / "table.md", intro + table(choice, cells, lost, chosen))
-    return {"table": path}
+    return {"table": path, "figure": plot(choice, cells, out / "variants.png")}
