@@ -103,10 +103,11 @@ def _regenerated(sweep: str, tmp_root: Path) -> Path:
     # The figures are drawn but not rendered: this test compares tables and CSVs, never PNG bytes, and rendering
     # was half its time (cProfile, 2026-12-22: savefig 25 of 54 s). tests/test_report.py renders them.
     with mock.patch.object(Figure, "savefig", _no_render):
-        if sweep_config.get("experiment") == "choice":  # the rule on the other sweeps' records, read where they are
-            from shiftrl.experiments.choice import report
+        if sweep_config.get("experiment") in ("choice", "variant_choice"):  # a rule on other sweeps' records
+            from shiftrl.experiments import choice, variant_choice
 
-            report(copy, runs_root=RUNS)
+            reader = choice if sweep_config["experiment"] == "choice" else variant_choice
+            reader.report(copy, runs_root=RUNS)  # the other sweeps are read where they are
         else:
             rebuild_report(copy)
     return copy
