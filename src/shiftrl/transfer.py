@@ -471,11 +471,13 @@ class TransferConfig:
     correction: CorrectionConfig = field(default_factory=CorrectionConfig)
     """Bounded uses of the classifiers by ``ours-filtered`` / ``darc-filtered`` and their ablations (reward-scale
     Δr, source filter, relative η); the paper's methods ignore it."""
-    target_ratio: float | None = 0.5
-    """Share of the learner's training data that is target data when a method uses both (None: the plain union,
-    where 100k source transitions outweigh a few thousand target ones). Target transitions are repeated
-    cyclically to reach the share. Why: where the dynamics differ, the source and the target disagree about the
-    same (s, a); weighted by raw counts the source wins and the learner never trusts the target's evidence."""
+    target_ratio: float | None = None
+    """Share of the learner's training data that is target data when a method uses both; target transitions are
+    repeated cyclically to reach it. None (the default): the plain union of Algorithm 2, where the target
+    transitions count as often as they were seen. A share such as 0.5 makes the target outvote the source where
+    the two disagree about the same (s, a), and it also makes a few thousand random target transitions half of
+    every batch; the default was 0.5 until the rule of docs/method.md ("The target share of the batch") chose
+    the union on the development tasks (docs/runs/target_ratio_choice)."""
     collect_deterministic: bool = False
     """Collect with the learned policy's mode instead of sampling from it (same for every method)."""
     eval_episodes: int = 10
