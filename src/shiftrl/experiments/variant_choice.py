@@ -172,8 +172,9 @@ def table(choice: VariantChoice, cells: Sequence[Cell], lost: Mapping[str, int],
             mark = c.verdicts[v]
             row.append(f"{format_ci(s.mean, s.low, s.high)} n={s.n}{coll}" + (f": **{mark}**" if mark else ""))
         lines.append("| " + " | ".join(row) + " |")
-    lines.append("| " + " | ".join(["**cells lost**", "", *(f"{lost[v]} of {len(cells)}" for v in choice.variants)]))
-    lines[-1] += " |"
+    lines.append(
+        "| " + " | ".join(["**cells lost**", "", *(f"{lost[v]} of {len(cells)}" for v in choice.variants)]) + " |"
+    )
     return "\n".join(lines) + f"\n\nChosen by the rule: **{choice.setting} = {chosen}**.\n"
 
 
@@ -192,19 +193,18 @@ def plot(choice: VariantChoice, cells: Sequence[Cell], out_png: Path) -> Path:
     axes = fig.subplots(1, len(tasks), squeeze=False, sharey=True)[0]
     offsets = np.linspace(-0.2, 0.2, len(choice.variants))
     for ax, task in zip(axes, tasks, strict=True):
-        for row, cell in enumerate(c for c in cells if c.task == task):
+        rows = [c for c in cells if c.task == task]
+        for row, cell in enumerate(rows):
             for j, variant in enumerate(choice.variants):
                 s = cell.summaries[variant]
                 if s is None:
                     continue
-                low = s.mean if s.low is None else s.low
-                high = s.mean if s.high is None else s.high
                 y = row + offsets[j]
-                ax.plot([low, high], [y, y], color=f"C{j}", linewidth=1.5)
+                ax.plot([lower_bound(s), s.mean if s.high is None else s.high], [y, y], color=f"C{j}", linewidth=1.5)
                 lost = cell.verdicts[variant] is not None
                 ax.plot(s.mean, y, "o", color=f"C{j}", markerfacecolor="white" if lost else f"C{j}", markersize=5)
         ax.set_title(task, fontsize="medium")
-        ax.set_xlabel(cells[0].metric.replace("_", " ") if cells else "")
+        ax.set_xlabel(rows[0].metric.replace("_", " "))
         ax.grid(True, axis="x", alpha=0.3)
     axes[0].set_yticks(range(len(choice.methods)), list(choice.methods))
     axes[0].invert_yaxis()
