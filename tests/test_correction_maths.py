@@ -14,6 +14,7 @@ from shiftrl.correction_maths import (
     correct_delta_reward,
     delta_within_reward_scale,
     median_centred_delta,
+    pair_parity_repeats,
     pair_support_mask,
     relative_eta,
     source_filter_mask,
@@ -203,6 +204,47 @@ def test_pair_support_mask_empty_and_bad_inputs() -> None:
 def test_pair_support_mask_matches_a_set_lookup(pairs: np.ndarray, reference: np.ndarray) -> None:
     seen = {tuple(row) for row in reference.tolist()}
     assert pair_support_mask(pairs, reference).tolist() == [tuple(row) in seen for row in pairs.tolist()]
+
+
+def test_pair_parity_repeats_hand_computed() -> None:
+    target = np.array([[0, 0], [1, 1], [0, 0], [2, 2]])
+    source = np.array([[0, 0]] * 7 + [[1, 1]] + [[3, 3]] * 4)
+    # (0, 0): n_S 7, n_T 2 → ⌊3.5 + ½⌋ = 4; (1, 1): 1 / 1 → 1; (2, 2): the source never took it → 1.
+    assert pair_parity_repeats(target, source).tolist() == [4, 1, 4, 1]
+    # The source has fewer than the target at (0, 0): the union's count, never fewer.
+    assert pair_parity_repeats(np.array([[0, 0]] * 3), np.array([[0, 0]])).tolist() == [1, 1, 1]
+    # Large keys (φ's hashes are full int64) are coded before they are counted.
+    big = np.array([[2**62, -(2**61)], [2**62, -(2**61)]])
+    assert pair_parity_repeats(big[:1], np.concatenate([big, big])).tolist() == [4]
+
+
+def test_pair_parity_repeats_empty_and_bad_inputs() -> None:
+    assert pair_parity_repeats(np.zeros((0, 2), np.int64), np.ones((3, 2), np.int64)).shape == (0,)
+    assert pair_parity_repeats(np.ones((2, 2), np.int64), np.zeros((0, 2), np.int64)).tolist() == [1, 1]
+    with pytest.raises(ValueError, match=r"target_pairs: expected shape \(N, 2\).*got \(2, 3\)"):
+        pair_parity_repeats(np.zeros((2, 3), np.int64), np.zeros((1, 2), np.int64))
+    with pytest.raises(TypeError, match="source_pairs: expected integer keys, got dtype float64"):
+        pair_parity_repeats(np.zeros((1, 2), np.int64), np.zeros((1, 2)))
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    arrays(np.int64, st.tuples(st.integers(0, 30), st.just(2)), elements=st.integers(-2, 2)),
+    arrays(np.int64, st.tuples(st.integers(0, 60), st.just(2)), elements=st.integers(-2, 2)),
+)
+def test_pair_parity_repeats_brings_each_pair_level(target: np.ndarray, source: np.ndarray) -> None:
+    repeats = pair_parity_repeats(target, source)
+    rows_t, rows_s = [tuple(r) for r in target.tolist()], [tuple(r) for r in source.tolist()]
+    for pair in set(rows_t):
+        at = [i for i, row in enumerate(rows_t) if row == pair]
+        n_t, n_s = len(at), rows_s.count(pair)
+        assert len({int(repeats[i]) for i in at}) == 1  # one count per pair
+        r = int(repeats[at[0]])
+        assert r >= 1
+        if n_s > n_t:  # brought level with the source, to within half a target transition per row
+            assert abs(r * n_t - n_s) <= n_t / 2
+        else:
+            assert r == 1
 
 
 def test_support_gated_delta_hand_computed() -> None:

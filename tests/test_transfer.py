@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from shiftrl.config import apply_overrides
 from shiftrl.correction import Bounded, Eq14, SourceCorrector
 from shiftrl.correction_maths import CorrectionConfig, top_fraction_mask
 from shiftrl.data import TransitionDataset
@@ -109,6 +110,28 @@ def test_target_ratio_repeats_target_data() -> None:
     assert np.array_equal(data.observations[6:], np.tile(tiny(2, 5.0).observations, (3, 1)))
     only_target = compose_training_data(METHODS["target"], tiny(6, 1.0), tiny(2, 5.0), None, target_ratio=0.5)
     assert len(only_target) == 2  # nothing to balance against
+
+
+def test_target_ratio_pair_brings_the_target_level_at_its_pairs() -> None:
+    source = TransitionDataset.concat_all([tiny(2, 1.0)] * 5)  # (s0, a0) and (s1, a1), 5 times each
+    target = tiny(4, 5.0)  # (s0, a0) and (s1, a1) once each, and two pairs the source never took
+    identity = GraphConfig(embedding="identity")
+    data = compose_training_data(METHODS["darc"], source, target, StubClassifier(), "pair", graph=identity)  # type: ignore[arg-type]
+    assert len(data) == 10 + 5 + 5 + 2 and (data.rewards == 5.0).sum() == 12
+    assert np.array_equal(data.observations[10:20], np.repeat(target.observations[:2], 5, axis=0))  # shared
+    assert np.array_equal(data.observations[20:], target.observations[2:])  # the union's count elsewhere
+    only_target = compose_training_data(METHODS["target"], source, target, None, target_ratio="pair")
+    assert len(only_target) == 4
+
+
+def test_target_ratio_must_be_none_pair_or_a_share() -> None:
+    for bad in ("pairs", 0.0, 1.0, float("nan"), True):
+        with pytest.raises(ValueError, match=r"target_ratio: expected None, 'pair' or a number in \(0, 1\)"):
+            TransferConfig(target_ratio=bad)  # type: ignore[arg-type]
+    assert TransferConfig(target_ratio="pair").target_ratio == "pair"
+    assert apply_overrides(TransferConfig(), ["target_ratio=pair"]).target_ratio == "pair"
+    assert apply_overrides(TransferConfig(), ["target_ratio=0.5"]).target_ratio == 0.5
+    assert apply_overrides(TransferConfig(target_ratio=0.5), ["target_ratio=null"]).target_ratio is None
 
 
 def test_correct_source_filters_and_bounds_the_rewards() -> None:

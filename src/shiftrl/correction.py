@@ -39,6 +39,7 @@ from shiftrl.correction_maths import (
     delta_within_reward_scale,
     dynamics_ratio_weights,
     median_centred_delta,
+    pair_parity_repeats,
     pair_support_mask,
     source_filter_mask,
     sticky_evidence_choice,
@@ -64,6 +65,7 @@ __all__ = [
     "SourceCorrector",
     "correct_source",
     "relabel_source",
+    "target_pair_repeats",
     "target_support",
 ]
 
@@ -508,8 +510,18 @@ def target_support(source: TransitionDataset, target: TransitionDataset, graph: 
     return _TargetSupport(source, target, graph)(target)
 
 
+def target_pair_repeats(source: TransitionDataset, target: TransitionDataset, graph: GraphConfig) -> np.ndarray:
+    """(N_target,) int64: how often each target transition enters the learner's data so that the target counts as
+    much as the source at every pair (φ(s), a) the target data hold (:func:`pair_parity_repeats`).
+
+    φ and the action bins as in :func:`target_support`.
+    """
+    return _TargetSupport(source, target, graph).repeats(target)
+
+
 class _TargetSupport:
-    """:func:`target_support` for one run, whose source is fixed and whose target data only grow by appending.
+    """:func:`target_support` and :func:`target_pair_repeats` for one run, whose source is fixed and whose target
+    data only grow by appending.
 
     φ (and the action bins) are fitted once, on the source and the initial target data, so the source's keys are
     computed once — hashing 100k one-hot rows of 693 cells takes seconds, and a run relabels 11 times — and each
@@ -526,14 +538,23 @@ class _TargetSupport:
         self.source_keys = _pair_keys(source, self.embedding, self.actions)
         self.target_keys = np.zeros((0, 2), dtype=np.int64)
 
-    def __call__(self, target: TransitionDataset) -> np.ndarray:
+    def _key(self, target: TransitionDataset) -> None:
         n = len(self.target_keys)
         if len(target) < n:
             raise ValueError(f"target: expected at least the {n} transitions seen before, got {len(target)}")
         if len(target) > n:  # only the appended rows are new
             added = target.subset(np.arange(n, len(target)))
             self.target_keys = np.concatenate([self.target_keys, _pair_keys(added, self.embedding, self.actions)])
+
+    def __call__(self, target: TransitionDataset) -> np.ndarray:
+        """(N_source,) bool: the source transitions whose pair the target data hold."""
+        self._key(target)
         return pair_support_mask(self.source_keys, self.target_keys)
+
+    def repeats(self, target: TransitionDataset) -> np.ndarray:
+        """(N_target,) int64: each target transition's count in the learner's data (:func:`pair_parity_repeats`)."""
+        self._key(target)
+        return pair_parity_repeats(self.target_keys, self.source_keys)
 
 
 # ------------------------------------------------------------------------------------ one call per iteration

@@ -18,6 +18,9 @@ function:
 * :func:`pair_support_mask` and :func:`support_gated_delta` — eq. 3's Δr only where the target data can identify
   it: on source transitions whose pair (φ(s), a) the target data also hold, 0 elsewhere (method
   ``ours-supported-dr``; why below).
+* :func:`pair_parity_repeats` — how often each target transition enters the learner's data so that the target
+  counts as much as the source at every (φ(s), a) pair the target data hold (``TransferConfig.target_ratio =
+  "pair"``).
 * :func:`dynamics_ratio_weights` — H2O's weights of the source Bellman errors: the dynamics ratio
   p_target(s'|s,a)/p_source(s'|s,a) = exp(Δr), clipped (Niu et al., NeurIPS 2022; method ``h2o``).
 * :func:`median_centred_delta` — eq. 14's Δr less its median over the source transitions (``Eq14.centre``).
@@ -65,6 +68,7 @@ __all__ = [
     "delta_within_reward_scale",
     "dynamics_ratio_weights",
     "median_centred_delta",
+    "pair_parity_repeats",
     "pair_support_mask",
     "relative_eta",
     "source_filter_mask",
@@ -349,22 +353,57 @@ def _pairs(name: str, pairs: np.ndarray) -> np.ndarray:
     return arr.astype(np.int64, copy=False)
 
 
-def pair_support_mask(pairs: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """Which rows of ``pairs`` occur among the rows of ``reference``: ``(N, 2), (M, 2) -> (N,)`` bool.
+def _pair_codes(p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One int64 code per row of ``p`` and of ``r``, equal exactly where the rows are equal.
 
-    A row is a pair (φ(s) key, action key) — of a source transition in ``pairs``, of the target data in
-    ``reference``. Vectorised: each column is coded by a 1-D ``np.unique`` over both sets (far faster than a
-    row-wise ``np.unique(axis=0)``), the two codes combine into one int64 per row, and ``np.isin`` looks them up.
-    An empty ``reference`` supports nothing.
+    Each column is coded by a 1-D ``np.unique`` over both sets (far faster than a row-wise
+    ``np.unique(axis=0)``), and the two codes combine into one int64 per row.
     """
-    p, r = _pairs("pairs", pairs), _pairs("reference", reference)
-    if len(p) == 0 or len(r) == 0:
-        return np.zeros(len(p), dtype=bool)
     both = np.concatenate([p, r])  # (N + M, 2)
     state = np.unique(both[:, 0], return_inverse=True)[1].reshape(-1).astype(np.int64)
     action = np.unique(both[:, 1], return_inverse=True)[1].reshape(-1).astype(np.int64)
     codes = state * (int(action.max()) + 1) + action  # < (N + M)², no overflow below 3·10⁹ rows
-    out: np.ndarray = np.isin(codes[: len(p)], codes[len(p) :])
+    return codes[: len(p)], codes[len(p) :]
+
+
+def pair_support_mask(pairs: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Which rows of ``pairs`` occur among the rows of ``reference``: ``(N, 2), (M, 2) -> (N,)`` bool.
+
+    A row is a pair (φ(s) key, action key) — of a source transition in ``pairs``, of the target data in
+    ``reference``. Vectorised: the rows are coded to one int64 each and ``np.isin`` looks them up. An empty
+    ``reference`` supports nothing.
+    """
+    p, r = _pairs("pairs", pairs), _pairs("reference", reference)
+    if len(p) == 0 or len(r) == 0:
+        return np.zeros(len(p), dtype=bool)
+    codes_p, codes_r = _pair_codes(p, r)
+    out: np.ndarray = np.isin(codes_p, codes_r)
+    return out
+
+
+def pair_parity_repeats(target_pairs: np.ndarray, source_pairs: np.ndarray) -> np.ndarray:
+    """How often each target transition enters the learner's data so that, at every pair the target data hold,
+    the target's transitions count as much as the source's: ``(M, 2), (N, 2) -> (M,)`` int64, each ≥ 1.
+
+    With n_T(p) and n_S(p) the target's and the source's transitions at the pair p = (φ(s), a) of a target
+    transition, ``r = max(1, ⌊n_S(p) / n_T(p) + ½⌋)``, so that ``r · n_T(p) ≈ n_S(p)``. Where the source never took
+    the pair (n_S = 0) or has fewer transitions there than the target, r = 1: the target's data count as often as
+    they were seen, as in the plain union. (``TransferConfig.target_ratio = "pair"``; why in docs/method.md,
+    "The target share of the batch".)
+    """
+    t, s = _pairs("target_pairs", target_pairs), _pairs("source_pairs", source_pairs)
+    if len(t) == 0:
+        return np.zeros(0, dtype=np.int64)
+    if len(s) == 0:
+        return np.ones(len(t), dtype=np.int64)
+    codes_t, codes_s = _pair_codes(t, s)
+    # Codes reach (N + M)²: number the distinct pairs 0 … P−1 before counting them.
+    index = np.unique(np.concatenate([codes_t, codes_s]), return_inverse=True)[1].reshape(-1)
+    at_t, at_s = index[: len(t)], index[len(t) :]
+    n_pairs = int(index.max()) + 1
+    n_target = np.bincount(at_t, minlength=n_pairs)[at_t]  # n_T(p) of each target row, ≥ 1
+    n_source = np.bincount(at_s, minlength=n_pairs)[at_t]  # n_S(p) of each target row
+    out: np.ndarray = np.maximum(1, np.floor(n_source / n_target + 0.5)).astype(np.int64)
     return out
 
 

@@ -40,7 +40,7 @@ from shiftrl.correction import (
     Scorer,
     SourceCorrection,
     SourceCorrector,
-    _TargetSupport,  # noqa: F401  # its home was here: importers of shiftrl.transfer keep working
+    _TargetSupport,  # its home was here: importers of shiftrl.transfer keep working
     correct_source,
     relabel_source,
     target_support,
@@ -70,6 +70,7 @@ __all__ = [
     "MethodInfo",
     "MethodSpec",
     "PolicyCollector",
+    "TargetRatio",
     "TransferConfig",
     "TransferResult",
     "check_policy_support",
@@ -103,7 +104,7 @@ class DataUse:
     source: bool
     """The (corrected) source transitions."""
     target: bool
-    """The target transitions, repeated to ``TransferConfig.target_ratio`` when the source is used too."""
+    """The target transitions, repeated as ``TransferConfig.target_ratio`` says when the source is used too."""
 
 
 @dataclass(frozen=True)
@@ -388,6 +389,8 @@ METHOD_INFO: dict[str, MethodInfo] = {
 """One line per method of :data:`METHODS`, in its order, for ``shiftrl methods`` (a new method needs one here)."""
 
 
+TargetRatio = float | Literal["pair"] | None
+"""``TransferConfig.target_ratio``: None (the union), a share in (0, 1), or ``"pair"`` (parity per (φ(s), a))."""
 LearnerStepsFrom = Literal["budget", "horizon"]
 """Where a run's learner step counts come from (:attr:`TransferConfig.learner_steps_from`)."""
 
@@ -471,13 +474,15 @@ class TransferConfig:
     correction: CorrectionConfig = field(default_factory=CorrectionConfig)
     """Bounded uses of the classifiers by ``ours-filtered`` / ``darc-filtered`` and their ablations (reward-scale
     Δr, source filter, relative η); the paper's methods ignore it."""
-    target_ratio: float | None = None
-    """Share of the learner's training data that is target data when a method uses both; target transitions are
-    repeated cyclically to reach it. None (the default): the plain union of Algorithm 2, where the target
-    transitions count as often as they were seen. A share such as 0.5 makes the target outvote the source where
-    the two disagree about the same (s, a), and it also makes a few thousand random target transitions half of
-    every batch; the default was 0.5 until the rule of docs/method.md ("The target share of the batch") chose
-    the union on the development tasks (docs/runs/target_ratio_choice)."""
+    target_ratio: TargetRatio = None
+    """How much target data weigh in the learner's training data when a method uses both. None (the default): the
+    plain union of Algorithm 2, where the target transitions count as often as they were seen. A number in (0, 1):
+    that share of the data, target transitions repeated cyclically to reach it; 0.5 makes the target outvote the
+    source where the two disagree about the same (s, a), and it also makes a few thousand random target
+    transitions half of every batch. ``"pair"``: at every pair (φ(s), a) the target data hold, their transitions
+    repeated until they count as much as the source's there (φ as ``graph`` names it, the same for every method;
+    :func:`shiftrl.correction_maths.pair_parity_repeats`), elsewhere the union. The default was 0.5 until the rule
+    of docs/method.md ("The target share of the batch") chose the union (docs/runs/target_ratio_choice)."""
     collect_deterministic: bool = False
     """Collect with the learned policy's mode instead of sampling from it (same for every method)."""
     eval_episodes: int = 10
@@ -500,8 +505,12 @@ class TransferConfig:
             raise ValueError(
                 f"interim_eval_episodes: expected None or a positive integer, got {self.interim_eval_episodes}"
             )
-        if self.target_ratio is not None and not 0.0 < self.target_ratio < 1.0:
-            raise ValueError(f"target_ratio: expected None or a number in (0, 1), got {self.target_ratio}")
+        ratio = self.target_ratio
+        if isinstance(ratio, str) or isinstance(ratio, bool):
+            if ratio != "pair":
+                raise ValueError(f"target_ratio: expected None, 'pair' or a number in (0, 1), got {ratio!r}")
+        elif ratio is not None and not (math.isfinite(ratio) and 0.0 < ratio < 1.0):
+            raise ValueError(f"target_ratio: expected None, 'pair' or a number in (0, 1), got {ratio!r}")
         for name in ("iterations", "initial_learner_steps", "learner_steps_per_iteration"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected a non-negative integer, got {getattr(self, name)}")
@@ -537,16 +546,17 @@ def compose_training_data(
     source: TransitionDataset,
     target: TransitionDataset,
     classifier: Scorer | None,
-    target_ratio: float | None = None,
+    target_ratio: TargetRatio = None,
     correction: CorrectionConfig | None = None,
     graph: GraphConfig | None = None,
     evidence: dict[str, float] | None = None,
 ) -> TransitionDataset:
     """The offline learner's data for a method: (corrected) source and/or target transitions.
 
-    With both and a ``target_ratio``, target transitions are repeated cyclically so that they make up that share
-    of the result (``round(ratio / (1 − ratio) · n_source)`` rows, counting the source transitions the method
-    keeps; never fewer than the target data itself). ``correction`` is the run's :class:`CorrectionConfig` that a
+    With both and a numeric ``target_ratio``, target transitions are repeated cyclically so that they make up that
+    share of the result (``round(ratio / (1 − ratio) · n_source)`` rows, counting the source transitions the method
+    keeps; never fewer than the target data itself); with ``"pair"``, each is repeated as
+    :func:`shiftrl.correction.target_pair_repeats` says, against the whole source. ``correction`` is the run's :class:`CorrectionConfig` that a
     :class:`shiftrl.correction.Bounded` method reads (default ``CorrectionConfig()``). ``graph`` names φ for a
     support-gated method (default ``GraphConfig()``). ``evidence`` is the classifiers' held-out diagnostics, which
     a :class:`shiftrl.correction.ByEvidence` method reads.
@@ -554,13 +564,20 @@ def compose_training_data(
     corrector = SourceCorrector(
         spec.correction, correction or CorrectionConfig(), source, target, graph or GraphConfig()
     )
-    return _training_data(spec, corrector(classifier, evidence), target, target_ratio)[0]
+    uses_pairs = target_ratio == "pair" and spec.data.source and spec.data.target
+    pairs = _TargetSupport(source, target, graph or GraphConfig()) if uses_pairs else None
+    return _training_data(spec, corrector(classifier, evidence), target, target_ratio, pairs)[0]
 
 
 def _training_data(
-    spec: MethodSpec, corrected: CorrectedSource, target: TransitionDataset, target_ratio: float | None
+    spec: MethodSpec,
+    corrected: CorrectedSource,
+    target: TransitionDataset,
+    target_ratio: TargetRatio,
+    pairs: _TargetSupport | None = None,
 ) -> tuple[TransitionDataset, dict[str, float]]:
-    """Lines 6–7's data from this iteration's corrected source, and the correction's diagnostics."""
+    """Lines 6–7's data from this iteration's corrected source, and the correction's diagnostics (``pairs``: the
+    run's index of (φ(s), a) pairs, which ``target_ratio = "pair"`` reads)."""
     parts: list[TransitionDataset] = []
     info: dict[str, float] = {}
     n_source = 0
@@ -569,7 +586,13 @@ def _training_data(
         n_source = len(source)
         parts.append(source)
     if spec.data.target:
-        if spec.data.source and target_ratio is not None:
+        if spec.data.source and target_ratio == "pair":
+            if pairs is None:
+                raise ValueError("target_ratio 'pair': expected the run's index of (φ(s), a) pairs, got None")
+            repeats = pairs.repeats(target)
+            info["target_repeated"] = float(repeats.sum()) / max(1, len(target))
+            target = target.subset(np.repeat(np.arange(len(target)), repeats))
+        elif spec.data.source and isinstance(target_ratio, float | int):
             n = max(len(target), round(target_ratio / (1.0 - target_ratio) * n_source))
             target = target.subset(np.resize(np.arange(len(target)), n))
         parts.append(corrected.correction.weigh_target(target))
@@ -654,13 +677,16 @@ def run_transfer(
     graph_cfg = spec.graph_config(config.graph)
     target, graph, log = initial_target, None, _RunLog(config, seed)
     correct = SourceCorrector(spec.correction, config.correction, source, target, graph_cfg)
+    # φ of the base graph config, not the method's: every method's target data weigh the same.
+    uses_pairs = config.target_ratio == "pair" and spec.data.source and spec.data.target
+    pairs = _TargetSupport(source, target, config.graph) if uses_pairs else None
     initial_steps, iteration_steps = learner_steps(config, source)
     if config.learner_steps_from != "budget":  # only then: older records stay byte-identical
         log.extra["learner_steps_initial"] = initial_steps
         log.extra["learner_steps_per_iteration"] = iteration_steps
 
     def train(corrected: CorrectedSource, steps: int) -> dict[str, float]:  # lines 6–7
-        data, log.relabel = _training_data(spec, corrected, target, config.target_ratio)
+        data, log.relabel = _training_data(spec, corrected, target, config.target_ratio, pairs)
         return learner.fit(data, steps, rng)
 
     with clock("classifiers"):  # Algorithm 2 line 4, on the initial data
