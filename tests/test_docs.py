@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import re
 import shutil
 from pathlib import Path
@@ -153,9 +154,31 @@ def test_quoted_tables_are_what_shiftrl_report_writes(sweep: str, report_root: P
     assert committed == fresh, f"docs/runs/{sweep}/table.md differs from what `shiftrl report` writes today"
     for csv in sorted(copy.glob("*.csv")):
         kept = RUNS / sweep / csv.name
-        assert kept.is_file() and kept.read_bytes() == csv.read_bytes(), (
+        assert kept.is_file() and _same_csv(kept.read_text(encoding="utf-8"), csv.read_text(encoding="utf-8")), (
             f"docs/runs/{sweep}/{csv.name} differs from what `shiftrl report` writes today"
         )
+
+
+def _same_csv(kept: str, fresh: str) -> bool:
+    """Equal cell by cell, numbers to 10 significant digits: scipy's bootstrap sums its resamples with the CPU's
+    vector instructions, and on another CPU a CI bound can differ in its last bit (2026-12-23: −97.032317448
+    against −97.03231744799999 on an AMD EPYC with AVX-512)."""
+    a, b = kept.splitlines(), fresh.splitlines()
+    if len(a) != len(b):
+        return False
+    for row_a, row_b in zip(a, b, strict=True):
+        cells_a, cells_b = row_a.split(","), row_b.split(",")
+        if len(cells_a) != len(cells_b):
+            return False
+        for x, y in zip(cells_a, cells_b, strict=True):
+            if x == y:
+                continue
+            try:
+                if not math.isclose(float(x), float(y), rel_tol=1e-10, abs_tol=1e-12):
+                    return False
+            except ValueError:
+                return False
+    return True
 
 
 def _citations() -> dict[str, list[str]]:
@@ -215,3 +238,12 @@ def test_no_lab_notebook_wording() -> None:
             if _NOTEBOOK_WORD.search(line):
                 hits.append(f"{path.relative_to(ROOT)}:{number}: {line.strip()[:100]}")
     assert not hits, "name the measurement's date and commit instead:\n" + "\n".join(hits)
+
+
+def test_same_csv_allows_the_last_bits_only() -> None:
+    kept = "method,mean,ci_low\nh2o,-88.1524304,-97.032317448\n"
+    assert _same_csv(kept, "method,mean,ci_low\nh2o,-88.1524304,-97.03231744799999\n")
+    assert not _same_csv(kept, "method,mean,ci_low\nh2o,-88.1524304,-97.0323175\n")
+    assert not _same_csv(kept, "method,mean,ci_low\nh2o,-88.1524304,-97.032317448,1\n")
+    assert not _same_csv(kept, "method,mean,ci_low\ndarc,-88.1524304,-97.032317448\n")
+    assert not _same_csv(kept, kept + "bc,1,2\n")
