@@ -15,7 +15,6 @@ Report generation only, no runs: a few seconds per sweep at most.
 from __future__ import annotations
 
 import functools
-import json
 import math
 import re
 import shutil
@@ -100,17 +99,10 @@ def _regenerated(sweep: str, tmp_root: Path) -> Path:
     assert (source / "config.json").is_file(), f"docs quote docs/runs/{sweep}, which is no sweep directory"
     copy = tmp_root / sweep
     shutil.copytree(source, copy)
-    sweep_config = json.loads((source / "config.json").read_text(encoding="utf-8"))["sweep"]
     # The figures are drawn but not rendered: this test compares tables and CSVs, never PNG bytes, and rendering
     # was half its time (cProfile, 2026-12-22: savefig 25 of 54 s). tests/test_report.py renders them.
     with mock.patch.object(Figure, "savefig", _no_render):
-        if sweep_config.get("experiment") in ("choice", "variant_choice"):  # a rule on other sweeps' records
-            from shiftrl.experiments import choice, variant_choice
-
-            reader = choice if sweep_config["experiment"] == "choice" else variant_choice
-            reader.report(copy, runs_root=RUNS)  # the other sweeps are read where they are
-        else:
-            rebuild_report(copy)
+        rebuild_report(copy, runs_root=RUNS)  # a rule's directory reads the other sweeps where they are
     return copy
 
 

@@ -180,8 +180,12 @@ def run_experiment(
     return records
 
 
-def rebuild_report(out: Path) -> dict[str, Path]:
-    """``shiftrl report OUT``: find the sweep's experiment in ``OUT/config.json`` and rebuild its report."""
+def rebuild_report(out: Path, runs_root: Path | None = None) -> dict[str, Path]:
+    """``shiftrl report OUT``: find the sweep's experiment in ``OUT/config.json`` and rebuild its report.
+
+    ``runs_root``: where a rule's directory (``choice``, ``variant_choice``) finds the sweeps it reads (default:
+    beside ``OUT``); the other experiments read their own runs only.
+    """
     path = out / "config.json"
     try:
         sweep = json.loads(path.read_text(encoding="utf-8")).get("sweep") or {}
@@ -195,11 +199,11 @@ def rebuild_report(out: Path) -> dict[str, Path]:
     if name == "choice":  # no runs of its own: the recommended method's rule on other sweeps' records
         from shiftrl.experiments.choice import report
 
-        return report(out)
+        return report(out, runs_root)
     if name == "variant_choice":  # no runs of its own: one setting's default chosen between variants' sweeps
         from shiftrl.experiments import variant_choice
 
-        return variant_choice.report(out)
+        return variant_choice.report(out, runs_root)
     if name == "learner_quality":  # bench/learner_quality.py's records: learners on source data, no sweep spec
         from shiftrl.experiments import learner_quality
 
