@@ -124,11 +124,28 @@ def test_target_ratio_pair_brings_the_target_level_at_its_pairs() -> None:
     assert len(only_target) == 4
 
 
+def test_target_ratio_replace_leaves_out_the_source_at_the_targets_pairs() -> None:
+    source = TransitionDataset.concat_all([tiny(2, 1.0)] * 3 + [tiny(3, 2.0).subset(np.array([2]))])
+    target = tiny(1, 5.0)  # (s0, a0) only
+    identity = GraphConfig(embedding="identity")
+    # darc relabels the kept rows (Δr = −action: 0 for a0, −1 for a1, −2 for a2) and keeps every row but (s0, a0)'s
+    data = compose_training_data(METHODS["darc"], source, target, StubClassifier(), "replace", graph=identity)  # type: ignore[arg-type]
+    assert data.actions.tolist() == [1, 1, 1, 2, 0] and data.rewards.tolist() == [0.0, 0.0, 0.0, 0.0, 5.0]
+    # A filter sees only what is left: the top half of the 4 remaining rows by Δr (the three −1s before the −2).
+    bounded = compose_training_data(
+        METHODS["darc-filtered"], source, target, StubClassifier(), "replace", graph=identity
+    )  # type: ignore[arg-type]
+    assert bounded.actions.tolist()[:-1] == [1, 1] and bounded.actions[-1] == 0
+    only_source = compose_training_data(METHODS["source"], source, target, None, "replace", graph=identity)
+    assert len(only_source) == len(source)  # nothing to replace it with
+
+
 def test_target_ratio_must_be_none_pair_or_a_share() -> None:
     for bad in ("pairs", 0.0, 1.0, float("nan"), True):
-        with pytest.raises(ValueError, match=r"target_ratio: expected None, 'pair' or a number in \(0, 1\)"):
+        with pytest.raises(ValueError, match=r"target_ratio: expected None, 'pair', 'replace' or a number in \(0, 1\)"):
             TransferConfig(target_ratio=bad)  # type: ignore[arg-type]
     assert TransferConfig(target_ratio="pair").target_ratio == "pair"
+    assert TransferConfig(target_ratio="replace").target_ratio == "replace"
     assert apply_overrides(TransferConfig(), ["target_ratio=pair"]).target_ratio == "pair"
     assert apply_overrides(TransferConfig(), ["target_ratio=0.5"]).target_ratio == 0.5
     assert apply_overrides(TransferConfig(target_ratio=0.5), ["target_ratio=null"]).target_ratio is None

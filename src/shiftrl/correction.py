@@ -565,16 +565,28 @@ class _SourceScores:
     def __init__(self, source: TransitionDataset, classifier: Scorer) -> None:
         self.source, self.classifier = source, classifier
         self._prob: np.ndarray | None = None
+        self._parent: _SourceScores | None = None  # set by restricted()
+        self._keep: np.ndarray | None = None
 
     def prob_target_source(self) -> np.ndarray:
         if self._prob is None:
-            self._prob = _score("q_sas", self.source, self.classifier)
+            if self._parent is not None and self._keep is not None:
+                self._prob = self._parent.prob_target_source()[self._keep]
+            else:
+                self._prob = _score("q_sas", self.source, self.classifier)
         return self._prob
 
     def prob_target(self, observations: np.ndarray, actions: np.ndarray, next_observations: np.ndarray) -> np.ndarray:
         if observations is not self.source.observations:  # a stand-in for this source only
             raise ValueError("prob_target: these scores are of the run's source data only")
         return self.prob_target_source()
+
+    def restricted(self, keep: np.ndarray, source: TransitionDataset) -> _SourceScores:
+        """The same scores on ``source`` = this source's rows where ``keep`` (computed here, then indexed: a row's
+        score never depends on which other rows are scored with it)."""
+        out = _SourceScores(source, self.classifier)
+        out._parent, out._keep = self, keep
+        return out
 
 
 class CorrectedSource:
@@ -608,12 +620,24 @@ class CorrectedSource:
         """ξ_g for ``TransitionGraph.from_datasets`` (None: the absolute η as printed)."""
         return self.correction.keep_at_least
 
-    def learner_source(self, target: TransitionDataset) -> tuple[TransitionDataset, dict[str, float]]:
-        """Line 6: the learner's source data and the relabelling's diagnostics, against the target data so far."""
-        if self.scores is None:  # a method without classifiers trains on the source as it is
-            return self.source, {}
-        supported = self.support(target) if self.support is not None else None
-        data, info = self.correction.correct(self.source, self.delta, target, self.scores, supported)
+    def learner_source(
+        self, target: TransitionDataset, keep: np.ndarray | None = None
+    ) -> tuple[TransitionDataset, dict[str, float]]:
+        """Line 6: the learner's source data and the relabelling's diagnostics, against the target data so far.
+
+        ``keep`` (bool, one per source transition): the rows the correction sees at all (None: every row;
+        ``TransferConfig.target_ratio = "replace"`` leaves out those at pairs the target data hold).
+        """
+        source, delta, scores = self.source, self.delta, self.scores
+        supported = self.support(target) if self.support is not None and scores is not None else None
+        if keep is not None:
+            source = source.subset(np.flatnonzero(keep))
+            delta = None if delta is None else delta[keep]
+            supported = None if supported is None else supported[keep]
+            scores = None if scores is None else scores.restricted(keep, source)
+        if scores is None:  # a method without classifiers trains on the source as it is
+            return source, {}
+        data, info = self.correction.correct(source, delta, target, scores, supported)
         return data, {**info, **self.choice}
 
 

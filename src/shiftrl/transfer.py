@@ -389,8 +389,9 @@ METHOD_INFO: dict[str, MethodInfo] = {
 """One line per method of :data:`METHODS`, in its order, for ``shiftrl methods`` (a new method needs one here)."""
 
 
-TargetRatio = float | Literal["pair"] | None
-"""``TransferConfig.target_ratio``: None (the union), a share in (0, 1), or ``"pair"`` (parity per (φ(s), a))."""
+TargetRatio = float | Literal["pair", "replace"] | None
+"""``TransferConfig.target_ratio``: None (the union), a share in (0, 1), ``"pair"`` (parity per (φ(s), a)) or
+``"replace"`` (the target in place of the source at its pairs)."""
 LearnerStepsFrom = Literal["budget", "horizon"]
 """Where a run's learner step counts come from (:attr:`TransferConfig.learner_steps_from`)."""
 
@@ -481,7 +482,9 @@ class TransferConfig:
     source where the two disagree about the same (s, a), and it also makes a few thousand random target
     transitions half of every batch. ``"pair"``: at every pair (φ(s), a) the target data hold, their transitions
     repeated until they count as much as the source's there (φ as ``graph`` names it, the same for every method;
-    :func:`shiftrl.correction_maths.pair_parity_repeats`), elsewhere the union. The default was 0.5 until the rule
+    :func:`shiftrl.correction_maths.pair_parity_repeats`), elsewhere the union. ``"replace"``: the source's
+    transitions at the pairs the target data hold left out of the learner's data (before the method's correction),
+    the union elsewhere: where the target has taken (s, a), its own outcomes are the learner's evidence. The default was 0.5 until the rule
     of docs/method.md ("The target share of the batch") chose the union (docs/runs/target_ratio_choice)."""
     collect_deterministic: bool = False
     """Collect with the learned policy's mode instead of sampling from it (same for every method)."""
@@ -506,11 +509,12 @@ class TransferConfig:
                 f"interim_eval_episodes: expected None or a positive integer, got {self.interim_eval_episodes}"
             )
         ratio = self.target_ratio
+        expected = "expected None, 'pair', 'replace' or a number in (0, 1)"
         if isinstance(ratio, str) or isinstance(ratio, bool):
-            if ratio != "pair":
-                raise ValueError(f"target_ratio: expected None, 'pair' or a number in (0, 1), got {ratio!r}")
+            if ratio not in ("pair", "replace"):
+                raise ValueError(f"target_ratio: {expected}, got {ratio!r}")
         elif ratio is not None and not (math.isfinite(ratio) and 0.0 < ratio < 1.0):
-            raise ValueError(f"target_ratio: expected None, 'pair' or a number in (0, 1), got {ratio!r}")
+            raise ValueError(f"target_ratio: {expected}, got {ratio!r}")
         for name in ("iterations", "initial_learner_steps", "learner_steps_per_iteration"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected a non-negative integer, got {getattr(self, name)}")
@@ -556,7 +560,8 @@ def compose_training_data(
     With both and a numeric ``target_ratio``, target transitions are repeated cyclically so that they make up that
     share of the result (``round(ratio / (1 − ratio) · n_source)`` rows, counting the source transitions the method
     keeps; never fewer than the target data itself); with ``"pair"``, each is repeated as
-    :func:`shiftrl.correction.target_pair_repeats` says, against the whole source. ``correction`` is the run's :class:`CorrectionConfig` that a
+    :func:`shiftrl.correction.target_pair_repeats` says, against the whole source; with ``"replace"``, the source
+    transitions at pairs the target data hold (:func:`target_support`) are left out. ``correction`` is the run's :class:`CorrectionConfig` that a
     :class:`shiftrl.correction.Bounded` method reads (default ``CorrectionConfig()``). ``graph`` names φ for a
     support-gated method (default ``GraphConfig()``). ``evidence`` is the classifiers' held-out diagnostics, which
     a :class:`shiftrl.correction.ByEvidence` method reads.
@@ -564,7 +569,7 @@ def compose_training_data(
     corrector = SourceCorrector(
         spec.correction, correction or CorrectionConfig(), source, target, graph or GraphConfig()
     )
-    uses_pairs = target_ratio == "pair" and spec.data.source and spec.data.target
+    uses_pairs = target_ratio in ("pair", "replace") and spec.data.source and spec.data.target
     pairs = _TargetSupport(source, target, graph or GraphConfig()) if uses_pairs else None
     return _training_data(spec, corrector(classifier, evidence), target, target_ratio, pairs)[0]
 
@@ -582,7 +587,14 @@ def _training_data(
     info: dict[str, float] = {}
     n_source = 0
     if spec.data.source:
-        source, info = corrected.learner_source(target)
+        keep = None
+        if spec.data.target and target_ratio == "replace":
+            if pairs is None:
+                raise ValueError("target_ratio 'replace': expected the run's index of (φ(s), a) pairs, got None")
+            keep = ~pairs(target)  # the target's own transitions are the evidence at its pairs
+        source, info = corrected.learner_source(target, keep)
+        if keep is not None:
+            info["source_replaced"] = float(1.0 - keep.mean())
         n_source = len(source)
         parts.append(source)
     if spec.data.target:
@@ -678,7 +690,7 @@ def run_transfer(
     target, graph, log = initial_target, None, _RunLog(config, seed)
     correct = SourceCorrector(spec.correction, config.correction, source, target, graph_cfg)
     # φ of the base graph config, not the method's: every method's target data weigh the same.
-    uses_pairs = config.target_ratio == "pair" and spec.data.source and spec.data.target
+    uses_pairs = config.target_ratio in ("pair", "replace") and spec.data.source and spec.data.target
     pairs = _TargetSupport(source, target, config.graph) if uses_pairs else None
     initial_steps, iteration_steps = learner_steps(config, source)
     if config.learner_steps_from != "budget":  # only then: older records stay byte-identical
