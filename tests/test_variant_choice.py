@@ -16,7 +16,7 @@ from shiftrl.report import RUN_FILE_FORMAT, mean_ci
 def _sweep(root: Path, name: str, runs: dict[str, list[tuple[float, float]]]) -> None:
     """A sweep directory of ``runs``: method → [(final_score, collisions) per seed 0, 1, ...]."""
     directory = root / name / "runs"
-    directory.mkdir(parents=True)
+    directory.mkdir(parents=True, exist_ok=True)
     for method, values in runs.items():
         for seed, (score, collisions) in enumerate(values):
             run_id = f"{method}-s{seed}-x"
@@ -74,7 +74,12 @@ def test_the_variant_losing_fewer_cells_is_chosen_and_a_tie_keeps_the_incumbent(
     assert written["figure"].read_bytes().startswith(b"\x89PNG")
     table = written["table"].read_text(encoding="utf-8")
     assert "| **cells lost** |  | 1 of 4 | 1 of 4 |" in table
-    assert "Chosen by the rule: **transfer.target_ratio = 0.5**." in table
+    # One (cell, variant) pair has no record: the rule's runs are not all in, and the table says so.
+    assert "Not a verdict yet: 1 of 8 (cell, variant) pairs have no record." in table
+    assert "With the records so far: transfer.target_ratio = 0.5." in table and "Chosen by the rule" not in table
+    _sweep(tmp_path, "two_half", {"darc": [(0.0, 0.0)] * 3, "ours": [(1.0, 0.0)] * 3})  # now complete
+    table = rebuild_report(tmp_path / "share_choice")["table"].read_text(encoding="utf-8")
+    assert "Chosen by the rule: **transfer.target_ratio = 0.5**." in table and "Not a verdict" not in table
 
 
 def test_a_malformed_config_names_its_field(tmp_path: Path) -> None:

@@ -175,7 +175,14 @@ def table(choice: VariantChoice, cells: Sequence[Cell], lost: Mapping[str, int],
     lines.append(
         "| " + " | ".join(["**cells lost**", "", *(f"{lost[v]} of {len(cells)}" for v in choice.variants)]) + " |"
     )
-    return "\n".join(lines) + f"\n\nChosen by the rule: **{choice.setting} = {chosen}**.\n"
+    verdict = f"Chosen by the rule: **{choice.setting} = {chosen}**."
+    missing = sum(s is None for c in cells for s in c.summaries.values())
+    if missing:  # a rule whose runs are under way: say so where the verdict stands
+        verdict = (
+            f"Not a verdict yet: {missing} of {len(cells) * len(choice.variants)} (cell, variant) pairs have no "
+            f"record. With the records so far: {choice.setting} = {chosen}."
+        )
+    return "\n".join(lines) + f"\n\n{verdict}\n"
 
 
 def plot(choice: VariantChoice, cells: Sequence[Cell], out_png: Path) -> Path:
