@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -187,13 +189,22 @@ def test_pair_support_mask_hand_computed() -> None:
     assert pair_support_mask(pairs, reference).tolist() == [True, False, False, True, True]
 
 
-def test_pair_support_mask_empty_and_bad_inputs() -> None:
+def test_pair_support_mask_of_empty_inputs() -> None:
     assert pair_support_mask(np.zeros((2, 2), np.int64), np.zeros((0, 2), np.int64)).tolist() == [False, False]
     assert pair_support_mask(np.zeros((0, 2), np.int64), np.ones((3, 2), np.int64)).shape == (0,)
-    with pytest.raises(ValueError, match=r"pairs: expected shape \(N, 2\).*got \(3,\)"):
-        pair_support_mask(np.zeros(3, np.int64), np.zeros((1, 2), np.int64))
-    with pytest.raises(TypeError, match="reference: expected integer keys, got dtype float64"):
-        pair_support_mask(np.zeros((1, 2), np.int64), np.zeros((1, 2)))
+
+
+@pytest.mark.parametrize(
+    ("function", "first", "second"),
+    [(pair_support_mask, "pairs", "reference"), (pair_parity_repeats, "target_pairs", "source_pairs")],
+)
+def test_pair_functions_name_a_bad_input(function: Any, first: str, second: str) -> None:
+    with pytest.raises(ValueError, match=rf"^{first}: expected shape \(N, 2\).*got \(2, 3\)"):
+        function(np.zeros((2, 3), np.int64), np.zeros((1, 2), np.int64))
+    with pytest.raises(ValueError, match=rf"^{first}: expected shape \(N, 2\).*got \(3,\)"):
+        function(np.zeros(3, np.int64), np.zeros((1, 2), np.int64))
+    with pytest.raises(TypeError, match=f"^{second}: expected integer keys, got dtype float64"):
+        function(np.zeros((1, 2), np.int64), np.zeros((1, 2)))
 
 
 @settings(max_examples=50, deadline=None)
@@ -218,13 +229,9 @@ def test_pair_parity_repeats_hand_computed() -> None:
     assert pair_parity_repeats(big[:1], np.concatenate([big, big])).tolist() == [4]
 
 
-def test_pair_parity_repeats_empty_and_bad_inputs() -> None:
+def test_pair_parity_repeats_of_empty_inputs() -> None:
     assert pair_parity_repeats(np.zeros((0, 2), np.int64), np.ones((3, 2), np.int64)).shape == (0,)
     assert pair_parity_repeats(np.ones((2, 2), np.int64), np.zeros((0, 2), np.int64)).tolist() == [1, 1]
-    with pytest.raises(ValueError, match=r"target_pairs: expected shape \(N, 2\).*got \(2, 3\)"):
-        pair_parity_repeats(np.zeros((2, 3), np.int64), np.zeros((1, 2), np.int64))
-    with pytest.raises(TypeError, match="source_pairs: expected integer keys, got dtype float64"):
-        pair_parity_repeats(np.zeros((1, 2), np.int64), np.zeros((1, 2)))
 
 
 @settings(max_examples=50, deadline=None)
