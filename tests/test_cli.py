@@ -215,6 +215,18 @@ def test_a_budget_the_runs_would_not_read_is_an_error_also_in_a_config_file(tmp_
     assert GRID_PRESETS["smoke"].transfer.learner_steps_from == "budget"  # which is why the smoke runs take its budget
 
 
+def test_a_config_file_then_set_reach_the_saved_config(tmp_path: Path) -> None:
+    # the TOML is read once and merged before --set: a --set of the same key wins, the file's other keys stay
+    toml = tmp_path / "o.toml"
+    toml.write_text("[transfer]\niterations = 1\nsteps_per_iteration = 40\ninitial_learner_steps = 7\n")
+    out = tmp_path / "o"
+    args = ("--preset", "smoke", "--config", str(toml), "--set", "transfer.steps_per_iteration=30")
+    code, _, err = invoke("gridworld", *args, "--methods", "target", "--seeds", "0", "--out", str(out), "-q")
+    assert code == 0, err
+    transfer = json.loads((out / "config.json").read_text())["sweep"]["config"]["transfer"]
+    assert (transfer["iterations"], transfer["steps_per_iteration"], transfer["initial_learner_steps"]) == (1, 30, 7)
+
+
 def test_layout_file_errors(tmp_path: Path) -> None:
     bad = tmp_path / "bad.txt"
     bad.write_text("S..\n.x.\n..G\n")

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from shiftrl.config import load_overrides_toml, parse_override, resolve, to_dict
+from shiftrl.config import apply_overrides, load_overrides_toml, merge, parse_override, to_dict
 from shiftrl.experiments.runner import RunSpec, run_sweep
 
 __all__ = [
@@ -80,15 +80,18 @@ def _keys(tree: Mapping[str, Any], prefix: str = "") -> list[str]:
     return out
 
 
-def _check_budget_keys(config: Any, overrides: Sequence[str], config_file: str | Path | None) -> None:
+def _check_budget_keys(
+    config: Any, overrides: Sequence[str], config_file: str | Path | None, file_tree: Mapping[str, Any]
+) -> None:
     """A learner step budget the runs would not read is an error, not a silent no-op: at ``learner_steps_from =
-    "horizon"`` (the default) the step counts come from the data."""
+    "horizon"`` (the default) the step counts come from the data. ``file_tree`` is ``config_file``'s overrides,
+    read once by the caller."""
     transfer = getattr(config, "transfer", None)
     if transfer is None or getattr(transfer, "learner_steps_from", "budget") == "budget":
         return
     named = [(key, f"--set {key}") for key, _ in map(parse_override, overrides)]
     if config_file is not None:
-        named += [(key, f"{config_file}: {key}") for key in _keys(load_overrides_toml(config_file))]
+        named += [(key, f"{config_file}: {key}") for key in _keys(file_tree)]
     for key, where in named:
         if key in _BUDGET_FIELDS:
             raise ValueError(
@@ -130,8 +133,10 @@ def run_experiment(
         from shiftrl.experiments import tensorboard as tb
 
         tb.check_tensorboard()
-    config = resolve(base if base is not None else exp.presets[preset], file=config_file, overrides=overrides)
-    _check_budget_keys(config, overrides, config_file)
+    # config.resolve's pipeline, with the TOML tree kept for the budget-key check instead of read a second time
+    file_tree = load_overrides_toml(config_file) if config_file is not None else {}
+    config = apply_overrides(merge(base if base is not None else exp.presets[preset], file_tree), overrides)
+    _check_budget_keys(config, overrides, config_file, file_tree)
     if expand is not None:
         specs = expand(config, methods, seeds)
     else:
