@@ -8,6 +8,7 @@ import subprocess
 import sys
 import unicodedata
 from pathlib import Path
+from typing import Any
 
 import pytest
 import typer
@@ -141,7 +142,9 @@ def test_every_run_verb_names_the_main_methods_in_at_most_12_help_lines(verb: st
         "`shiftrl methods` says what each is, `shiftrl methods --all` lists the ablations. "
         f"[default: source, target, darc, {RECOMMENDED}]"
     )
-    (param,) = [p for p in typer.main.get_command(app).commands[verb].params if p.name == "methods"]
+    group = typer.main.get_command(app)
+    assert isinstance(group, typer.core.TyperGroup)  # the app has subcommands, so typer builds a group
+    (param,) = [p for p in group.commands[verb].params if p.name == "methods"]
     assert param.default == f"source, target, darc, {RECOMMENDED}"
 
 
@@ -361,7 +364,7 @@ def test_rerun_checks_a_record_byte_for_byte(tmp_path: Path) -> None:
 def test_record_mismatch_allows_added_metrics_only() -> None:
     from shiftrl.experiments.sweeps import record_mismatch
 
-    stored = {"final_score": 8.3, "iterations": [{"eval_return": 1.0}, {"eval_return": 2.0}]}
+    stored: dict[str, Any] = {"final_score": 8.3, "iterations": [{"eval_return": 1.0}, {"eval_return": 2.0}]}
     grown = {"final_score": 8.3, "new": 1, "iterations": [{"eval_return": 1.0, "x": 0}, {"eval_return": 2.0, "x": 1}]}
     assert record_mismatch(stored, stored) == (None, [])
     assert record_mismatch(stored, grown) == (None, ["iterations.*.x", "new"])
