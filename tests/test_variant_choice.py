@@ -82,6 +82,24 @@ def test_the_variant_losing_fewer_cells_is_chosen_and_a_tie_keeps_the_incumbent(
     assert "Chosen by the rule: **transfer.target_ratio = 0.5**." in table and "Not a verdict" not in table
 
 
+def test_a_sweep_under_way_is_marked_and_gives_no_verdict(tmp_path: Path) -> None:
+    _sweep(tmp_path, "one_half", {"darc": [(1.0, 0.0)] * 3, "ours": [(5.0, 0.0)] * 3})
+    _sweep(tmp_path, "one_union", {"darc": [(1.0, 0.0)] * 2, "ours": [(5.0, 0.0)] * 3})
+    runs = [{"run_id": f"{m}-s{i}-x", "seed": i, "config": {}} for m in ("darc", "ours") for i in range(3)]
+    plan = {"sweep": {"methods": ["darc", "ours"], "seeds": [0, 1, 2]}, "runs": runs}
+    (tmp_path / "one_union" / "config.json").write_text(json.dumps(plan), encoding="utf-8")
+    tasks = [{"name": "one", "sweeps": {"0.5": ["one_half"], "null": ["one_union"]}}]
+    cells, _, _ = choose_variant(load_variant_choice(_config(tmp_path, tasks)), tmp_path)
+    assert [dict(c.planned or {}) for c in cells] == [{"0.5": None, "null": 3}] * 2  # one_half has no config.json
+    assert [(c.partial("0.5"), c.partial("null")) for c in cells] == [(False, True), (False, False)]
+    table = rebuild_report(tmp_path / "share_choice")["table"].read_text(encoding="utf-8")
+    assert "| 1 [1, 1] n=2 of 3, 0 coll. |" in table and "| 5 [5, 5] n=3, 0 coll. |" in table
+    assert "Not a verdict yet: 1 of 4 (cell, variant) pairs have fewer seeds than their sweeps plan." in table
+    _sweep(tmp_path, "one_union", {"darc": [(1.0, 0.0)] * 3})  # the sweep finished
+    table = rebuild_report(tmp_path / "share_choice")["table"].read_text(encoding="utf-8")
+    assert "Chosen by the rule: **transfer.target_ratio = 0.5**." in table and "n=3 of" not in table
+
+
 def test_a_malformed_config_names_its_field(tmp_path: Path) -> None:
     out = _config(tmp_path, [{"name": "one", "sweeps": {"0.5": ["a"]}}])
     with pytest.raises(ValueError, match=r"tasks\[0\]\.sweeps: expected one entry per variant"):

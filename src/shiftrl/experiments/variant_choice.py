@@ -14,7 +14,8 @@ side by side):
   listed.
 
 A cell where a variant has no record counts as lost by that variant (``no record``), so a variant cannot win by
-having been run on fewer tasks.
+having been run on fewer tasks. The table gives no verdict while any variant lacks a record or has fewer seeds in
+a cell than its sweeps' ``config.json`` plan (``n=2 of 5``): partial sweeps can be committed as they run.
 
 ``config.json``::
 
@@ -51,6 +52,7 @@ __all__ = [
     "cell_verdicts",
     "choose_variant",
     "load_variant_choice",
+    "planned_seeds",
     "report",
 ]
 
@@ -132,6 +134,27 @@ class Cell:
     metric: str
     summaries: Mapping[str, Summary | None]
     verdicts: Mapping[str, str | None]
+    planned: Mapping[str, int | None] | None = None
+    """Per variant, the seeds its sweeps plan for this method (their ``config.json``); None where none says."""
+
+    def partial(self, variant: str) -> bool:
+        """Whether ``variant`` has records here but fewer seeds than its sweeps plan (a sweep under way)."""
+        s, n = self.summaries[variant], (self.planned or {}).get(variant)
+        return s is not None and n is not None and s.n < n
+
+
+def planned_seeds(directories: Sequence[Path], method: str) -> int | None:
+    """The seeds the sweeps in ``directories`` plan for ``method`` together (``sweep.methods`` and ``sweep.seeds``
+    of each ``config.json``), or None if none of them names it: a sweep under way has fewer records than this."""
+    seeds: set[int] = set()
+    for directory in directories:
+        path = directory / "config.json"
+        if not path.is_file():
+            continue
+        sweep = json.loads(path.read_text(encoding="utf-8")).get("sweep", {})
+        if method in sweep.get("methods", ()):
+            seeds.update(int(s) for s in sweep.get("seeds", ()))
+    return len(seeds) or None
 
 
 def choose_variant(choice: VariantChoice, root: Path) -> tuple[list[Cell], dict[str, int], str]:
@@ -148,7 +171,8 @@ def choose_variant(choice: VariantChoice, root: Path) -> tuple[list[Cell], dict[
                 v: summarise(pooled[v][m], task.metric, collision_ci=True) if m in pooled[v] else None
                 for v in choice.variants
             }
-            cells.append(Cell(task.name, m, task.metric, summaries, cell_verdicts(summaries)))
+            planned = {v: planned_seeds([root / d for d in task.sweeps[v]], m) for v in choice.variants}
+            cells.append(Cell(task.name, m, task.metric, summaries, cell_verdicts(summaries), planned))
     lost = {v: sum(c.verdicts[v] is not None for c in cells) for v in choice.variants}
     fewest = min(lost.values())
     chosen = next(v for v in choice.variants if lost[v] == fewest)  # the incumbent comes first
@@ -170,18 +194,21 @@ def table(choice: VariantChoice, cells: Sequence[Cell], lost: Mapping[str, int],
                 continue
             coll = "" if s.collisions is None else f", {format_numbers(s.collisions)[0]} coll."
             mark = c.verdicts[v]
-            row.append(f"{format_ci(s.mean, s.low, s.high)} n={s.n}{coll}" + (f": **{mark}**" if mark else ""))
+            n = f"n={s.n} of {(c.planned or {})[v]}" if c.partial(v) else f"n={s.n}"
+            row.append(f"{format_ci(s.mean, s.low, s.high)} {n}{coll}" + (f": **{mark}**" if mark else ""))
         lines.append("| " + " | ".join(row) + " |")
     lines.append(
         "| " + " | ".join(["**cells lost**", "", *(f"{lost[v]} of {len(cells)}" for v in choice.variants)]) + " |"
     )
     verdict = f"Chosen by the rule: **{choice.setting} = {chosen}**."
     missing = sum(s is None for c in cells for s in c.summaries.values())
-    if missing:  # a rule whose runs are under way: say so where the verdict stands
-        verdict = (
-            f"Not a verdict yet: {missing} of {len(cells) * len(choice.variants)} (cell, variant) pairs have no "
-            f"record. With the records so far: {choice.setting} = {chosen}."
-        )
+    partial = sum(c.partial(v) for c in cells for v in choice.variants)
+    if missing or partial:  # a rule whose runs are under way: say so where the verdict stands
+        pairs = len(cells) * len(choice.variants)
+        why = [f"{missing} of {pairs} (cell, variant) pairs have no record"] if missing else []
+        more = f"{partial} more" if missing else f"{partial} of {pairs} (cell, variant) pairs"
+        why += [f"{more} have fewer seeds than their sweeps plan"] if partial else []
+        verdict = f"Not a verdict yet: {' and '.join(why)}. With the records so far: {choice.setting} = {chosen}."
     return "\n".join(lines) + f"\n\n{verdict}\n"
 
 
