@@ -352,9 +352,15 @@ def test_a_trapped_agent_escapes_with_the_untried_action_prior(untried_value: fl
     from shiftrl.evaluation import longest_run
 
     env = GridWorld("S..\n...\n..G", max_steps=40)
-    cell = lambda r, c: one_hot_cells(np.array([[r, c]]), 3, 3)  # noqa: E731
+
+    def cell(r: int, c: int) -> np.ndarray:
+        return one_hot_cells(np.array([[r, c]]), 3, 3)
+
     emb = IdentityEmbedding().fit(cell(0, 0))
-    key = lambda r, c: int(emb.keys(cell(r, c))[0])  # noqa: E731
+
+    def key(r: int, c: int) -> int:
+        return int(emb.keys(cell(r, c))[0])
+
     g = TransitionGraph(GraphConfig(alpha=0.0, untried_value=untried_value), embedding=emb)
     g.add(key(0, 0), 0, -0.1, key(0, 0), False)  # up at the start: a collision
     for a, nxt in ((1, (2, 0)), (2, (1, 0)), (3, (1, 1))):

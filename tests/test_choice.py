@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import pytest
@@ -25,7 +26,7 @@ def _sweep(root: Path, name: str, runs: dict[str, list[tuple[float, float]]], **
             (directory / f"{run_id}.json").write_text(json.dumps(payload), encoding="utf-8")
 
 
-def _choice(root: Path, tasks: list[dict[str, object]], candidates: list[str] | None = None) -> Path:
+def _choice(root: Path, tasks: Sequence[Mapping[str, object]], candidates: list[str] | None = None) -> Path:
     out = root / "choice"
     out.mkdir()
     config = {

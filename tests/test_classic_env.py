@@ -55,13 +55,13 @@ def test_acrobot_link_mass_2_enters_the_equations_of_motion() -> None:
         1.0: (4.5, 1.75, 19.6, 12.25 / 2.5625),
         2.0: (6.75, 2.5, 34.3, 19.6 / 3.875),
     }.items():
-        derivatives = ShiftedAcrobotEnv(link_mass_2=m2)._dsdt(state)
+        derivatives = ShiftedAcrobotEnv(link_mass_2=m2)._dsdt(state)  # type: ignore[no-untyped-call]
         np.testing.assert_allclose(derivatives, [0.0, 0.0, -(d2 * dd2 + phi1) / d1, dd2, 0.0], rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", ACROBOT_KWARGS)
 def test_every_acrobot_kwarg_changes_the_next_state(name: str) -> None:
-    def step(**kwargs: float) -> np.ndarray:
+    def step(**kwargs: Any) -> np.ndarray:
         env = gym.make(ACROBOT_ID, **kwargs)
         env.reset(seed=0)
         env.unwrapped.state = np.array([0.4, -0.3, 1.0, -0.5])  # type: ignore[attr-defined]
@@ -99,7 +99,8 @@ def test_default_kwargs_are_gymnasiums_env(ours: str, theirs: str, limit: int) -
 @settings(max_examples=25, deadline=None)
 def test_valid_kwargs_become_the_instance_constants(value: float) -> None:
     assert ShiftedMountainCarEnv(power=value).power == value
-    env = ShiftedAcrobotEnv(**dict.fromkeys(ACROBOT_KWARGS, value))
+    kwargs: dict[str, Any] = dict.fromkeys(ACROBOT_KWARGS, value)
+    env = ShiftedAcrobotEnv(**kwargs)
     constants = (env.LINK_MASS_1, env.LINK_MASS_2, env.LINK_LENGTH_1, env.LINK_COM_POS_1, env.LINK_COM_POS_2)
     assert constants == (value,) * 5 and env.LINK_MOI == value
     assert ShiftedAcrobotEnv.LINK_MASS_2 == 1.0  # the class constant (Gymnasium's) is untouched

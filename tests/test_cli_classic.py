@@ -91,11 +91,12 @@ def test_bad_env_kwargs_fail_before_anything_is_written(sources: dict[str, Path]
         args = ["transfer", "--source", sources[env_id], "--target-env", env_id, "--env-kwargs", kwargs]
         _one_line_exit_2([*args, "--initial-steps", 10, "--preset", "smoke", "--out", out], message, out)
     npz = tmp_path / "s.npz"
-    for args, message in [
+    data_cases: list[tuple[list[Any], str]] = [
         (["--env", ACROBOT_ID, "--env-kwargs", '{"link_com_pos_2": 0}'], "link_com_pos_2: expected a finite number"),
         (["--env", "CartPole-v1"], "env_id: expected one of shiftrl/MountainCarContinuous-v0, shiftrl/Acrobot-v0"),
         (["--env", ACROBOT_ID, "--n", 0], "--n: expected a positive integer, got 0"),
         (["--env", ACROBOT_ID, "--epsilon", 2], "AcrobotPumpingPolicy.epsilon: expected a number in [0, 1], got 2.0"),
-    ]:
-        _one_line_exit_2(["source-data", *args, "--out", npz], message, npz)
+    ]
+    for data_args, message in data_cases:
+        _one_line_exit_2(["source-data", *data_args, "--out", npz], message, npz)
     _one_line_exit_2(["source-data", "--env", ACROBOT_ID, "--out", tmp_path / "s.csv"], "expected a .npz", npz)

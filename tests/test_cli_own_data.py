@@ -17,13 +17,13 @@ from typer.testing import CliRunner
 import shiftrl.envs  # noqa: F401 — registers shiftrl/GridWorld-v0
 from shiftrl.cli import app
 from shiftrl.data import RandomPolicy, TransitionDataset, collect
-from shiftrl.envs.gridworld import ShortestPathPolicy, builtin_layout
+from shiftrl.envs.gridworld import GridWorld, ShortestPathPolicy, builtin_layout
 
 runner = CliRunner()
 GRID = ("--target-env", "shiftrl/GridWorld-v0", "--env-kwargs", '{"layout": "paper:target"}')
 
 
-def invoke(*args: str) -> tuple[int, str, str]:
+def invoke(*args: str | Path) -> tuple[int, str, str]:
     res = runner.invoke(app, [str(a) for a in args])
     return res.exit_code, res.stdout, res.stderr
 
@@ -135,7 +135,7 @@ def test_gridworld_frames_show_the_path_walked_so_far() -> None:
     frames, returns = episode_frames(env, ShortestPathPolicy(target), seed=0)
     assert returns[0] == pytest.approx(8.3)
     assert len(frames) == 17 + 1  # 17 steps to the goal (10 − 17·0.1 = 8.3), plus the start
-    px = env.unwrapped.cell_pixels
+    px = GridWorld.cell_pixels
     tints = [0.35 * np.array(c, float) + 0.65 * _PATH_COLOUR for c in ((245, 245, 245), (170, 200, 240))]  # free, S
     tinted = [sum(int(np.all(np.abs(f - t) <= 1, axis=2).sum()) for t in tints) for f in frames]
     assert tinted == [i * px * px for i in range(len(frames))]  # one more visited cell behind the agent per step

@@ -64,6 +64,7 @@ def test_registered_ids(env_id: str, mean: float) -> None:
     env = gym.make(env_id, config=SMALL)
     obs, info = env.reset(seed=0)
     assert obs.shape == (5, 5) and obs.dtype == np.float32
+    assert isinstance(env.unwrapped, SpeedShiftHighwayEnv)
     assert env.unwrapped.config["other_speed_mean"] == mean
     assert env.unwrapped.config["vehicles_count"] == 10
     assert isinstance(env.action_space, gym.spaces.Discrete) and env.action_space.n == 5

@@ -14,6 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 import shiftrl.experiments.highway as hw
+import shiftrl.learners as learners
 from shiftrl.cli import app
 from shiftrl.config import config_id
 from shiftrl.data import TransitionDataset
@@ -32,7 +33,7 @@ TINY = hw.SourceDataConfig(
 def sac_calls(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """Count SAC trainings (each call of ``train_online`` made by the experiment module)."""
     calls: list[int] = []
-    real = hw.train_online
+    real = learners.train_online  # the function behind hw.train_online
 
     def counting(*args: Any, **kwargs: Any) -> Any:
         calls.append(1)

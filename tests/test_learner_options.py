@@ -447,10 +447,10 @@ def test_training_sees_standardised_observations_and_next_observations() -> None
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_cosine_actor_lr_follows_the_schedule_across_fits_and_checkpoints(algo: str) -> None:
-    cfg = {"actor_lr_schedule": "cosine", "actor_lr_schedule_steps": 8, "actor_lr": 1e-3}
+    cfg: dict[str, Any] = {"actor_lr_schedule": "cosine", "actor_lr_schedule_steps": 8, "actor_lr": 1e-3}
     learner = build(algo, "continuous", **cfg)
     data = dataset("continuous")
-    lrs = []
+    lrs: list[float] = []
     for _ in range(10):
         learner.fit(data, 1, np.random.default_rng(len(lrs)))
         lrs.append(learner._optimizer.param_groups[0]["lr"])

@@ -23,6 +23,7 @@ from shiftrl.learners import (
     Batch,
     IQLConfig,
     IQLLearner,
+    LearnerBase,
     OfflineLearner,
     SACConfig,
     SACLearner,
@@ -112,7 +113,7 @@ def test_make_learner_rejects_a_config_of_another_learner() -> None:
 @pytest.mark.parametrize("kind", KINDS)
 def test_make_learner_picks_variant_from_action_space(algo: str, kind: str) -> None:
     learner = build(algo, kind)
-    assert isinstance(learner, OfflineLearner)
+    assert isinstance(learner, OfflineLearner) and isinstance(learner, LearnerBase)
     assert learner.spec.discrete == (kind == "discrete")
     assert type(learner.actor).__name__ == ("CategoricalPolicy" if kind == "discrete" else "TanhGaussianPolicy")
 
@@ -498,7 +499,7 @@ def test_awac_value_clip_bounds_the_bootstrap_value(kind: str, value_clip: bool)
 # ------------------------------------------------------------------------------------------ train_online plumbing
 
 
-class TinyChain(gym.Env[np.ndarray, int]):
+class TinyChain(gym.Env[np.ndarray, np.int64]):
     """Three cells; action 1 moves right, 0 left; the right end terminates; 10-step time limit."""
 
     def __init__(self) -> None:
@@ -519,7 +520,7 @@ class TinyChain(gym.Env[np.ndarray, int]):
         self.pos, self.t = 0, 0
         return self._obs(), {}
 
-    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(self, action: np.int64) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self.pos = min(2, max(0, self.pos + (1 if int(action) == 1 else -1)))
         self.t += 1
         done = self.pos == 2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -13,7 +14,7 @@ from hypothesis import strategies as st
 
 from shiftrl.data import TransitionDataset
 from shiftrl.learners import AWACConfig, AWACLearner, TensorData
-from shiftrl.learners.networks import CategoricalPolicy, EnsembleMLP, one_hot_index, tabular_index
+from shiftrl.learners.networks import CategoricalPolicy, EnsembleMLP, TabularIndex, one_hot_index, tabular_index
 
 
 def test_one_hot_index_of_one_hot_rows_and_none_otherwise() -> None:
@@ -45,12 +46,16 @@ def test_tabular_forward_and_gradients_equal_the_dense_path(ids: list[int], seed
     idx = torch.tensor(ids)
     x = torch.eye(12)[idx]
     tab = tabular_index(idx)
-    for net, call in ((critic, lambda t: critic(x, tabular=t)), (actor, lambda t: actor(x, tabular=t))):
+    calls: tuple[tuple[torch.nn.Module, Callable[[TabularIndex | None], torch.Tensor]], ...] = (
+        (critic, lambda t: critic(x, tabular=t)),
+        (actor, lambda t: actor(x, tabular=t)),
+    )
+    for net, call in calls:
         outs, grads = [], []
         for t in (None, tab):
             net.zero_grad()
             out = call(t)
-            (out * torch.linspace(-1, 1, out.numel()).reshape(out.shape)).sum().backward()
+            (out * torch.linspace(-1, 1, out.numel()).reshape(out.shape)).sum().backward()  # type: ignore[no-untyped-call]
             outs.append(out.detach())
             grads.append([p.grad.clone() for p in net.parameters()])  # type: ignore[union-attr]
         # The forward is a lookup of the same numbers; gradients are summed in another order (rounding only).
@@ -84,7 +89,7 @@ def test_tensor_data_carries_state_ids_only_for_one_hot_data_when_asked() -> Non
     assert TensorData.from_dataset(_dataset(True)).observation_index is None  # not asked
     assert TensorData.from_dataset(_dataset(False), one_hot_index=True).observation_index is None  # not one-hot
     with pytest.raises(ValueError, match="observation_index has 2 rows, expected 300"):
-        TensorData(*(getattr(data, k) for k in ("observations", "actions", "rewards")),
+        TensorData(data.observations, data.actions, data.rewards,
                    data.next_observations, data.terminations, data.truncations,
                    observation_index=torch.zeros(2, dtype=torch.int64),
                    next_observation_index=torch.zeros(2, dtype=torch.int64))  # fmt: skip

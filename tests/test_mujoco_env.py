@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import contextlib
 import math
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 pytest.importorskip("mujoco")
+
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv  # after the skip: it imports mujoco
 
 import shiftrl.envs  # noqa: F401  (registers shiftrl/MuJoCo-v0)
 from shiftrl.envs.mujoco import (
@@ -23,8 +26,14 @@ from shiftrl.envs.mujoco import (
 )
 
 
-def _make(env_id: str, **shift: object) -> gym.Env:  # type: ignore[type-arg]
+def _make(env_id: str, **shift: Any) -> gym.Env[Any, Any]:
     return gym.make(MUJOCO_ENV_ID, env_id=env_id, **shift)
+
+
+def _sim(env: gym.Env[Any, Any]) -> MujocoEnv:
+    """The MuJoCo env under the wrappers: its ``model`` and ``data``."""
+    assert isinstance(env.unwrapped, MujocoEnv)
+    return env.unwrapped
 
 
 def _free_fall_acceleration(gravity: float) -> float:
@@ -37,7 +46,7 @@ def _free_fall_acceleration(gravity: float) -> float:
 
     with contextlib.closing(_make("HalfCheetah-v5", gravity=gravity)) as env:
         env.reset(seed=0)
-        model, data = env.unwrapped.model, env.unwrapped.data
+        model, data = _sim(env).model, _sim(env).data
         assert not model.dof_armature[:3].any()
         data.qpos[1] = 5.0  # rootz: far from the floor
         data.qvel[:] = 0.0
@@ -48,7 +57,7 @@ def _free_fall_acceleration(gravity: float) -> float:
             mujoco.mj_step(model, data)
             mujoco.mj_forward(model, data)
             z.append(float(data.subtree_com[1][2]))
-        return (z[2] - 2 * z[1] + z[0]) / dt**2
+        return float((z[2] - 2 * z[1] + z[0]) / dt**2)
 
 
 def test_gravity_scales_the_free_fall_acceleration() -> None:
@@ -61,10 +70,10 @@ def test_gravity_scales_the_free_fall_acceleration() -> None:
 
 def test_friction_scales_every_geom_so_every_contact_scales() -> None:
     with contextlib.closing(_make("Hopper-v5")) as env0, contextlib.closing(_make("Hopper-v5", friction=0.5)) as env1:
-        f0, f1 = env0.unwrapped.model.geom_friction, env1.unwrapped.model.geom_friction
+        f0, f1 = _sim(env0).model.geom_friction, _sim(env1).model.geom_friction
         np.testing.assert_allclose(f1, 0.5 * f0)
         # A contact's friction is the larger of its two geoms' (Hopper: foot 2.0 on floor 1.0): it halves too.
-        floor, foot = 0, env0.unwrapped.model.ngeom - 1
+        floor, foot = 0, _sim(env0).model.ngeom - 1
         assert max(f1[floor, 0], f1[foot, 0]) == pytest.approx(0.5 * max(f0[floor, 0], f0[foot, 0]))
 
 
@@ -82,13 +91,13 @@ def test_a_broken_joint_stops_at_its_new_limit() -> None:
         kwargs = {"joint_range": {"foot_joint": scale}} if scale is not None else {}
         with contextlib.closing(_make("Walker2d-v5", **kwargs)) as env:
             env.reset(seed=0)
-            model = env.unwrapped.model
+            model = _sim(env).model
             j = model.joint("foot_joint").id
             action = np.zeros(6, dtype=np.float32)
             action[2] = -1.0  # foot_joint's motor, full torque towards negative angles
             for _ in range(60):
                 env.step(action)
-            return float(env.unwrapped.data.qpos[model.jnt_qposadr[j]]), float(model.jnt_range[j][0])
+            return float(_sim(env).data.qpos[model.jnt_qposadr[j]]), float(model.jnt_range[j][0])
 
     for scale in (None, 0.5, 0.2):
         angle, limit = settled_angle(scale)
@@ -102,7 +111,7 @@ def test_geom_size_scales_the_geom_and_its_mass() -> None:
         contextlib.closing(_make("Walker2d-v5")) as env0,
         contextlib.closing(_make("Walker2d-v5", geom_size={"thigh_geom": 1.5})) as env1,
     ):
-        m0, m1 = env0.unwrapped.model, env1.unwrapped.model
+        m0, m1 = _sim(env0).model, _sim(env1).model
         g = m0.geom("thigh_geom").id
         np.testing.assert_allclose(m1.geom_size[g], 1.5 * m0.geom_size[g])
         body = m0.geom_bodyid[g]
@@ -125,10 +134,11 @@ def test_falls_are_unhealthy_terminations() -> None:
 
 def test_the_shift_is_in_the_spec_so_the_env_remakes_exactly() -> None:
     with contextlib.closing(_make("Walker2d-v5", gravity=0.5, joint_range={"foot_joint": 0.2})) as env:
+        assert env.spec is not None
         kwargs = dict(env.spec.kwargs)
-        g = np.array(env.unwrapped.model.opt.gravity)
+        g = np.array(_sim(env).model.opt.gravity)
     with contextlib.closing(gym.make(MUJOCO_ENV_ID, **kwargs)) as again:
-        np.testing.assert_array_equal(again.unwrapped.model.opt.gravity, g)
+        np.testing.assert_array_equal(_sim(again).model.opt.gravity, g)
     assert kwargs == {"env_id": "Walker2d-v5", "gravity": 0.5, "joint_range": {"foot_joint": 0.2}}
 
 

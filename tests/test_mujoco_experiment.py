@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -90,7 +91,7 @@ class _Classifier:
     """A stand-in with a known Δr: log ratio = −|a| (the larger the action, the less plausible in the target)."""
 
     def delta_reward(self, obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
-        return -np.abs(actions).sum(axis=1)
+        return np.asarray(-np.abs(actions).sum(axis=1))
 
 
 def _data(n: int, rng: np.random.Generator) -> TransitionDataset:
@@ -153,7 +154,8 @@ def test_cli_smoke_run_writes_records_table_and_figures(cache: Path) -> None:
 
     saved = load_policy(policy)
     env = gym.make(saved.env_id, **saved.env_kwargs)  # type: ignore[arg-type]
-    assert env.unwrapped.model.opt.gravity[2] == pytest.approx(-9.81 * 0.5)
+    unwrapped: Any = env.unwrapped  # a MujocoEnv
+    assert unwrapped.model.opt.gravity[2] == pytest.approx(-9.81 * 0.5)
     env.close()
 
 
@@ -198,11 +200,12 @@ def test_cli_bad_input_is_one_line_exit_2_and_nothing_written(cache: Path, extra
 
 def test_action_log_density_is_the_tanh_gaussian_density_in_the_unit_box() -> None:
     """Hand check: a = tanh(u), u ~ N(μ, σ²) → log π(a) = log N(atanh a; μ, σ) − log(1 − a²), per dimension."""
-    from shiftrl.learners import AWACConfig, make_learner
+    from shiftrl.learners import AWACConfig, AWACLearner, make_learner
 
     space = gym.spaces.Box(low=np.array([-2.0]), high=np.array([2.0]), dtype=np.float32)
     obs_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
     learner = make_learner("awac", obs_space, space, AWACConfig(hidden_sizes=(8,)), seed=0)
+    assert isinstance(learner, AWACLearner)
     obs = np.zeros((1, 3), dtype=np.float32)
     with torch.no_grad():
         mean, log_std = learner.actor(torch.zeros(1, 3))
@@ -211,10 +214,10 @@ def test_action_log_density_is_the_tanh_gaussian_density_in_the_unit_box() -> No
     u = np.arctanh(0.5)
     expected = -0.5 * ((u - mu) / sigma) ** 2 - np.log(sigma) - 0.5 * np.log(2 * np.pi) - np.log(1 - 0.25)
     assert learner.action_log_density(obs, a_env)[0] == pytest.approx(expected, rel=1e-5)
+    discrete = make_learner("awac", obs_space, gym.spaces.Discrete(3), AWACConfig(hidden_sizes=(8,)), seed=0)
+    assert isinstance(discrete, AWACLearner)
     with pytest.raises(ValueError, match="only defined for continuous actions"):
-        make_learner(
-            "awac", obs_space, gym.spaces.Discrete(3), AWACConfig(hidden_sizes=(8,)), seed=0
-        ).action_log_density(obs, np.zeros(1))
+        discrete.action_log_density(obs, np.zeros(1))
 
 
 def test_the_graph_vetoes_box_actions_the_policy_does_not_support(cache: Path) -> None:

@@ -632,7 +632,8 @@ def _model(name: str, base_model: str = "odrl", shift: MuJoCoShift | None = None
     task = odrl_task(name)
     kwargs = (task.shift if shift is None else shift).to_kwargs()
     env = gym.make(MUJOCO_ENV_ID, env_id=task.env_id, base_model=base_model, **kwargs)
-    model = env.unwrapped.model
+    unwrapped: Any = env.unwrapped  # a MujocoEnv
+    model = unwrapped.model
     env.close()
     return model
 

@@ -12,7 +12,7 @@ from torch import nn
 from shiftrl._optim import LeanAdam
 
 
-def _net(seed: int) -> nn.Module:
+def _net(seed: int) -> nn.Sequential:
     torch.manual_seed(seed)
     return nn.Sequential(nn.Linear(6, 8), nn.ReLU(), nn.Linear(8, 3))
 
@@ -47,7 +47,7 @@ def _fused(params: list[torch.Tensor]) -> torch.optim.Optimizer:
 
 def _pair(
     make: Callable[[list[torch.Tensor]], torch.optim.Optimizer],
-) -> tuple[nn.Module, torch.optim.Optimizer, nn.Module, torch.optim.Optimizer, LeanAdam]:
+) -> tuple[nn.Sequential, torch.optim.Optimizer, nn.Sequential, torch.optim.Optimizer, LeanAdam]:
     """Two identical networks, each with its optimiser from ``make``; the second stepped through LeanAdam."""
     ref_net, lean_net = _net(0), _net(0)
     ref_opt, lean_opt = make(list(ref_net.parameters())), make(list(lean_net.parameters()))

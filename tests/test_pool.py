@@ -45,6 +45,7 @@ def test_collect_splits_the_budget_and_renumbers_episodes(pool: EnvPool) -> None
     assert first.episode_ids.max() < second.episode_ids.min()  # episodes of different workers never share an id
     # Each worker's share is a contiguous rollout: s' of a step is s of the next within an episode.
     for part in (first, second):
+        assert part.episode_ids is not None
         same = part.episode_ids[1:] == part.episode_ids[:-1]
         np.testing.assert_array_equal(part.next_observations[:-1][same], part.observations[1:][same])
 

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from shiftrl.config import apply_overrides
-from shiftrl.correction import Bounded, Eq14, SourceCorrector
+from shiftrl.correction import Bounded, Eq14, SourceCorrector, _TargetSupport
 from shiftrl.correction_maths import CorrectionConfig, top_fraction_mask
 from shiftrl.data import TransitionDataset
 from shiftrl.envs.gridworld import GridWorld
 from shiftrl.experiments.gridworld import PRESETS, make_source_data, make_target_data, run_gridworld
 from shiftrl.graph import SAFE_COLLECTION, GraphConfig
+from shiftrl.learners import LearnerBase
 from shiftrl.transfer import (
     DEFER_EVIDENCE,
     METHODS,
@@ -23,7 +24,6 @@ from shiftrl.transfer import (
     DataUse,
     MethodSpec,
     TransferConfig,
-    _TargetSupport,
     compose_training_data,
     correct_source,
     horizon_learner_steps,
@@ -340,6 +340,7 @@ def test_horizon_steps_follow_from_the_data_and_are_recorded() -> None:
     result = run_transfer(source, GridWorld("paper:target"), target, config, seed=0)
     rec = result.record
     assert (rec["learner_steps_initial"], rec["learner_steps_per_iteration"]) == (10, 3)
+    assert isinstance(result.learner, LearnerBase)
     assert result.learner.n_updates == 10 + 3 * config.iterations  # the budget fields are not read
     plain = run_transfer(source, GridWorld("paper:target"), target, budget, seed=0).record
     assert "learner_steps_initial" not in plain  # "budget": the record as before (old runs rerun byte-identically)
@@ -505,9 +506,11 @@ def test_run_transfer_calls_the_correction_once_per_iteration(method: str, monke
         deltas[0] = 0
         return call(self, classifier, evidence)  # type: ignore[arg-type]
 
-    def counted_delta(self: DomainClassifier, observations: np.ndarray, *args: np.ndarray) -> np.ndarray:
+    def counted_delta(
+        self: DomainClassifier, observations: np.ndarray, actions: np.ndarray, next_observations: np.ndarray
+    ) -> np.ndarray:
         deltas[0] += len(observations) == len(source)
-        return delta_reward(self, observations, *args)
+        return delta_reward(self, observations, actions, next_observations)
 
     monkeypatch.setattr(SourceCorrector, "__call__", counted_call)
     monkeypatch.setattr(DomainClassifier, "delta_reward", counted_delta)

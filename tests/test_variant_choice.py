@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import pytest
@@ -25,7 +26,7 @@ def _sweep(root: Path, name: str, runs: dict[str, list[tuple[float, float]]]) ->
             (directory / f"{run_id}.json").write_text(json.dumps(payload), encoding="utf-8")
 
 
-def _config(root: Path, tasks: list[dict[str, object]], **extra: object) -> Path:
+def _config(root: Path, tasks: Sequence[Mapping[str, object]], **extra: object) -> Path:
     out = root / "share_choice"
     out.mkdir()
     config = {

@@ -114,6 +114,7 @@ def test_collect_reads_final_obs() -> None:
     ends = ds.terminations | ds.truncations
     assert ends.any()
     # Within an episode, each next observation is the following observation (the final one comes from final_obs).
+    assert ds.episode_ids is not None
     same_episode = ds.episode_ids[1:] == ds.episode_ids[:-1]
     np.testing.assert_array_equal(ds.next_observations[:-1][same_episode], ds.observations[1:][same_episode])
     assert not np.any(ends[:-1] & same_episode)
