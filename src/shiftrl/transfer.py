@@ -475,17 +475,19 @@ class TransferConfig:
     correction: CorrectionConfig = field(default_factory=CorrectionConfig)
     """Bounded uses of the classifiers by ``ours-filtered`` / ``darc-filtered`` and their ablations (reward-scale
     Δr, source filter, relative η); the paper's methods ignore it."""
-    target_ratio: TargetRatio = None
-    """How much target data weigh in the learner's training data when a method uses both. None (the default): the
-    plain union of Algorithm 2, where the target transitions count as often as they were seen. A number in (0, 1):
-    that share of the data, target transitions repeated cyclically to reach it; 0.5 makes the target outvote the
-    source where the two disagree about the same (s, a), and it also makes a few thousand random target
-    transitions half of every batch. ``"pair"``: at every pair (φ(s), a) the target data hold, their transitions
-    repeated until they count as much as the source's there (φ as ``graph`` names it, the same for every method;
-    :func:`shiftrl.correction_maths.pair_parity_repeats`), elsewhere the union. ``"replace"``: the source's
-    transitions at the pairs the target data hold left out of the learner's data (before the method's correction),
-    the union elsewhere: where the target has taken (s, a), its own outcomes are the learner's evidence. The default was 0.5 until the rule
-    of docs/method.md ("The target share of the batch") chose the union (docs/runs/target_ratio_choice)."""
+    target_ratio: TargetRatio = "pair"
+    """How much target data weigh in the learner's training data when a method uses both. ``"pair"`` (the
+    default): at every pair (φ(s), a) the target data hold, their transitions repeated until they count as much as
+    the source's there (φ as ``graph`` names it, the same for every method;
+    :func:`shiftrl.correction_maths.pair_parity_repeats`), elsewhere the union. None: the plain union of
+    Algorithm 2, where the target transitions count as often as they were seen. A number in (0, 1): that share of
+    the data, target transitions repeated cyclically to reach it; 0.5 makes the target outvote the source where the
+    two disagree about the same (s, a), and it also makes a few thousand random target transitions half of every
+    batch. ``"replace"``: the source's transitions at the pairs the target data hold left out of the learner's data
+    (before the method's correction), the union elsewhere: where the target has taken (s, a), its own outcomes are
+    the learner's evidence. The default was 0.5 until the rule of docs/method.md ("The target share of the batch")
+    chose the union (docs/runs/target_ratio_choice), and the union until the rule of "The target per (φ(s), a)
+    pair" chose ``"pair"`` (docs/runs/target_ratio_pair_choice)."""
     collect_deterministic: bool = False
     """Collect with the learned policy's mode instead of sampling from it (same for every method)."""
     eval_episodes: int = 10
