@@ -46,7 +46,8 @@ def _free_fall_acceleration(gravity: float) -> float:
 
     with contextlib.closing(_make("HalfCheetah-v5", gravity=gravity)) as env:
         env.reset(seed=0)
-        model, data = _sim(env).model, _sim(env).data
+        sim = _sim(env)
+        model, data = sim.model, sim.data
         assert not model.dof_armature[:3].any()
         data.qpos[1] = 5.0  # rootz: far from the floor
         data.qvel[:] = 0.0

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -15,6 +14,8 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 pytest.importorskip("mujoco")
+
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv  # after the skip: it imports mujoco
 
 from shiftrl.cli import app
 from shiftrl.correction_maths import dynamics_ratio_weights
@@ -154,8 +155,8 @@ def test_cli_smoke_run_writes_records_table_and_figures(cache: Path) -> None:
 
     saved = load_policy(policy)
     env = gym.make(saved.env_id, **saved.env_kwargs)  # type: ignore[arg-type]
-    unwrapped: Any = env.unwrapped  # a MujocoEnv
-    assert unwrapped.model.opt.gravity[2] == pytest.approx(-9.81 * 0.5)
+    assert isinstance(env.unwrapped, MujocoEnv)
+    assert env.unwrapped.model.opt.gravity[2] == pytest.approx(-9.81 * 0.5)
     env.close()
 
 
