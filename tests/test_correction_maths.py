@@ -13,6 +13,7 @@ from hypothesis.extra.numpy import arrays
 from shiftrl.correction_maths import (
     CorrectionConfig,
     clipped_delta_reward,
+    contradicted_pairs,
     correct_delta_reward,
     delta_within_reward_scale,
     median_centred_delta,
@@ -227,6 +228,42 @@ def test_pair_parity_repeats_hand_computed() -> None:
     # Large keys (φ's hashes are full int64) are coded before they are counted.
     big = np.array([[2**62, -(2**61)], [2**62, -(2**61)]])
     assert pair_parity_repeats(big[:1], np.concatenate([big, big])).tolist() == [4]
+
+
+def test_contradicted_pairs_hand_computed() -> None:
+    source = np.array([[0, 0, 1]] * 3 + [[0, 0, 2], [1, 1, 2], [1, 0, 3]])
+    target = np.array([[0, 0, 2], [1, 1, 5], [1, 1, 2], [2, 2, 2], [1, 0, 3], [0, 0, 1]])
+    # (0, 0): both successors 2 and 1 are the source's → agrees. (1, 1): 5 is new → both of its rows are marked,
+    # the one reaching the source's 2 too. (2, 2): the source never took it. (1, 0): the same successor.
+    assert contradicted_pairs(target, source).tolist() == [False, True, True, False, False, False]
+    # A successor the source reaches only from another pair still contradicts at this one.
+    assert contradicted_pairs(np.array([[1, 0, 1]]), source).tolist() == [True]
+    big = np.array([[2**62, -(2**61), 2**62]])
+    assert contradicted_pairs(big, big).tolist() == [False]
+    assert contradicted_pairs(big, big + np.array([0, 0, 1])).tolist() == [True]
+
+
+def test_contradicted_pairs_of_empty_and_bad_inputs() -> None:
+    assert contradicted_pairs(np.zeros((0, 3), np.int64), np.ones((3, 3), np.int64)).shape == (0,)
+    assert contradicted_pairs(np.ones((2, 3), np.int64), np.zeros((0, 3), np.int64)).tolist() == [False, False]
+    with pytest.raises(ValueError, match=r"^target_transitions: expected shape \(N, 3\).*got \(2, 2\)"):
+        contradicted_pairs(np.zeros((2, 2), np.int64), np.zeros((1, 3), np.int64))
+    with pytest.raises(TypeError, match=r"^source_transitions: expected integer keys, got dtype float64"):
+        contradicted_pairs(np.zeros((1, 3), np.int64), np.zeros((1, 3)))
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    arrays(np.int64, st.tuples(st.integers(0, 30), st.just(3)), elements=st.integers(-2, 2)),
+    arrays(np.int64, st.tuples(st.integers(0, 60), st.just(3)), elements=st.integers(-2, 2)),
+)
+def test_contradicted_pairs_matches_a_set_lookup(target: np.ndarray, source: np.ndarray) -> None:
+    seen = {tuple(row) for row in source.tolist()}
+    source_pairs = {row[:2] for row in seen}
+    novel_pairs = {
+        tuple(row[:2]) for row in target.tolist() if tuple(row) not in seen and tuple(row[:2]) in source_pairs
+    }
+    assert contradicted_pairs(target, source).tolist() == [tuple(row[:2]) in novel_pairs for row in target.tolist()]
 
 
 def test_pair_parity_repeats_of_empty_inputs() -> None:

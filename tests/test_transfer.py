@@ -124,6 +124,20 @@ def test_target_ratio_pair_brings_the_target_level_at_its_pairs() -> None:
     assert len(only_target) == 4
 
 
+def test_target_ratio_contradicted_brings_the_target_level_only_where_it_disagrees() -> None:
+    source = TransitionDataset.concat_all([tiny(2, 1.0)] * 5)  # s0 -a0-> s1 and s1 -a1-> s2, 5 times each
+    target = tiny(4, 5.0)
+    next_obs = target.next_observations.copy()
+    next_obs[0] = np.eye(4, dtype=np.float32)[3]  # at (s0, a0) the target reaches s3, where the source reaches s1
+    target = replace(target, next_observations=next_obs)
+    identity = GraphConfig(embedding="identity")
+    data = compose_training_data(METHODS["darc"], source, target, StubClassifier(), "contradicted", graph=identity)  # type: ignore[arg-type]
+    assert len(data) == 10 + 5 + 1 + 2  # (s0, a0) level with the source; (s1, a1) agrees: the union's count
+    assert np.array_equal(data.next_observations[10:15], np.repeat(next_obs[:1], 5, axis=0))
+    assert np.array_equal(data.observations[15:], target.observations[1:])
+    assert TransferConfig(target_ratio="contradicted").target_ratio == "contradicted"
+
+
 def test_target_ratio_replace_leaves_out_the_source_at_the_targets_pairs() -> None:
     source = TransitionDataset.concat_all([tiny(2, 1.0)] * 3 + [tiny(3, 2.0).subset(np.array([2]))])
     target = tiny(1, 5.0)  # (s0, a0) only
@@ -142,7 +156,9 @@ def test_target_ratio_replace_leaves_out_the_source_at_the_targets_pairs() -> No
 
 def test_target_ratio_must_be_none_pair_or_a_share() -> None:
     for bad in ("pairs", 0.0, 1.0, float("nan"), True):
-        with pytest.raises(ValueError, match=r"target_ratio: expected None, 'pair', 'replace' or a number in \(0, 1\)"):
+        with pytest.raises(
+            ValueError, match=r"target_ratio: expected None, 'pair', 'contradicted', 'replace' or a number in \(0, 1\)"
+        ):
             TransferConfig(target_ratio=bad)  # type: ignore[arg-type]
     assert TransferConfig(target_ratio="pair").target_ratio == "pair"
     assert TransferConfig(target_ratio="replace").target_ratio == "replace"
@@ -453,6 +469,8 @@ def test_run_cached_support_equals_target_support_as_the_target_grows() -> None:
     for n in (100, 300, len(target)):
         grown = target.subset(np.arange(n))
         assert np.array_equal(cached(grown), target_support(source, grown, graph))
+        fresh = _TargetSupport(source, target.subset(np.arange(100)), graph)
+        assert np.array_equal(cached.contradicted_repeats(grown), fresh.contradicted_repeats(grown))
     with pytest.raises(ValueError, match=r"target: expected at least the \d+ transitions seen before, got 10"):
         cached(target.subset(np.arange(10)))
 

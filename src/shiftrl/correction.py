@@ -35,6 +35,7 @@ from shiftrl.correction_maths import (
     GraphEta,
     RewardCorrection,
     SourceFilter,
+    contradicted_pairs,
     correct_delta_reward,
     delta_within_reward_scale,
     dynamics_ratio_weights,
@@ -537,6 +538,9 @@ class _TargetSupport:
             self.actions = make_action_embedding(graph).fit(np.concatenate([source.actions, target.actions]))
         self.source_keys = _pair_keys(source, self.embedding, self.actions)
         self.target_keys = np.zeros((0, 2), dtype=np.int64)
+        self._source_next: np.ndarray | None = None  # φ(s') keys, on first use ("contradicted" only)
+        self._target_next = np.zeros(0, dtype=np.int64)
+        self._source = source
 
     def _key(self, target: TransitionDataset) -> None:
         n = len(self.target_keys)
@@ -545,6 +549,18 @@ class _TargetSupport:
         if len(target) > n:  # only the appended rows are new
             added = target.subset(np.arange(n, len(target)))
             self.target_keys = np.concatenate([self.target_keys, _pair_keys(added, self.embedding, self.actions)])
+
+    def _next_keys(self, target: TransitionDataset) -> tuple[np.ndarray, np.ndarray]:
+        """(N_source, 3) and (N_target, 3) int64 rows (φ(s), a, φ(s')), the target's keyed as :meth:`_key` does."""
+        self._key(target)
+        if self._source_next is None:
+            self._source_next = self.embedding.keys(self._source.next_observations).astype(np.int64)
+        n = len(self._target_next)
+        if len(target) > n:
+            added = self.embedding.keys(target.next_observations[n:]).astype(np.int64)
+            self._target_next = np.concatenate([self._target_next, added])
+        source = np.column_stack([self.source_keys, self._source_next])
+        return source, np.column_stack([self.target_keys, self._target_next])
 
     def __call__(self, target: TransitionDataset) -> np.ndarray:
         """(N_source,) bool: the source transitions whose pair the target data hold."""
@@ -555,6 +571,12 @@ class _TargetSupport:
         """(N_target,) int64: each target transition's count in the learner's data (:func:`pair_parity_repeats`)."""
         self._key(target)
         return pair_parity_repeats(self.target_keys, self.source_keys)
+
+    def contradicted_repeats(self, target: TransitionDataset) -> np.ndarray:
+        """(N_target,) int64: :meth:`repeats` at the pairs where the target contradicts the source
+        (:func:`contradicted_pairs`), 1 (the union's count) elsewhere."""
+        source, rows = self._next_keys(target)
+        return np.where(contradicted_pairs(rows, source), self.repeats(target), 1).astype(np.int64)
 
 
 # ------------------------------------------------------------------------------------ one call per iteration

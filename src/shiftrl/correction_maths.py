@@ -21,6 +21,9 @@ function:
 * :func:`pair_parity_repeats` — how often each target transition enters the learner's data so that the target
   counts as much as the source at every (φ(s), a) pair the target data hold (``TransferConfig.target_ratio =
   "pair"``).
+* :func:`contradicted_pairs` — which target transitions sit at a pair (φ(s), a) where the target data show a
+  successor φ(s') that the source's transitions there never reach (``TransferConfig.target_ratio =
+  "contradicted"`` brings the target level with the source only at those pairs).
 * :func:`dynamics_ratio_weights` — H2O's weights of the source Bellman errors: the dynamics ratio
   p_target(s'|s,a)/p_source(s'|s,a) = exp(Δr), clipped (Niu et al., NeurIPS 2022; method ``h2o``).
 * :func:`median_centred_delta` — eq. 14's Δr less its median over the source transitions (``Eq14.centre``).
@@ -64,6 +67,7 @@ __all__ = [
     "SOURCE_FILTERS",
     "CorrectionConfig",
     "clipped_delta_reward",
+    "contradicted_pairs",
     "correct_delta_reward",
     "delta_within_reward_scale",
     "dynamics_ratio_weights",
@@ -404,6 +408,44 @@ def pair_parity_repeats(target_pairs: np.ndarray, source_pairs: np.ndarray) -> n
     n_target = np.bincount(at_t, minlength=n_pairs)[at_t]  # n_T(p) of each target row, ≥ 1
     n_source = np.bincount(at_s, minlength=n_pairs)[at_t]  # n_S(p) of each target row
     out: np.ndarray = np.maximum(1, np.floor(n_source / n_target + 0.5)).astype(np.int64)
+    return out
+
+
+def _triples(name: str, rows: np.ndarray) -> np.ndarray:
+    arr = np.asarray(rows)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(
+            f"{name}: expected shape (N, 3) of (state key, action key, next-state key) rows, got {arr.shape}"
+        )
+    if arr.dtype.kind not in "iu":
+        raise TypeError(f"{name}: expected integer keys, got dtype {arr.dtype}")
+    return arr.astype(np.int64, copy=False)
+
+
+def contradicted_pairs(target_transitions: np.ndarray, source_transitions: np.ndarray) -> np.ndarray:
+    """Which target transitions sit at a pair where the target contradicts the source: ``(M, 3), (N, 3) -> (M,)``
+    bool, rows (φ(s), a, φ(s')) keys.
+
+    A pair p = (φ(s), a) is contradicted if the source took it and some target transition at p reaches a successor
+    key φ(s') that no source transition at p reaches. Every target transition at such a pair is marked, the ones
+    that agree with the source too: at p the target's whole empirical p(·|p) is the evidence. Where the source never
+    took p, or every target successor at p is one the source also shows, nothing is marked — there the two domains
+    do not disagree under φ, whatever the counts. (``TransferConfig.target_ratio = "contradicted"``; why in
+    docs/method.md, "Parity only where the target contradicts the source".)
+    """
+    t = _triples("target_transitions", target_transitions)
+    s = _triples("source_transitions", source_transitions)
+    if len(t) == 0 or len(s) == 0:
+        return np.zeros(len(t), dtype=bool)
+    codes_t, codes_s = _pair_codes(t[:, :2], s[:, :2])
+    # Renumber pairs and successors 0 … P−1 and 0 … Q−1, so that pair · Q + successor stays below (N + M)².
+    pair = np.unique(np.concatenate([codes_t, codes_s]), return_inverse=True)[1].reshape(-1).astype(np.int64)
+    succ = np.unique(np.concatenate([t[:, 2], s[:, 2]]), return_inverse=True)[1].reshape(-1).astype(np.int64)
+    full = pair * (int(succ.max()) + 1) + succ
+    pair_t, pair_s = pair[: len(t)], pair[len(t) :]
+    novel = ~np.isin(full[: len(t)], full[len(t) :]) & np.isin(pair_t, pair_s)
+    n_pairs = int(pair.max()) + 1
+    out: np.ndarray = np.bincount(pair_t, weights=novel, minlength=n_pairs)[pair_t] > 0
     return out
 
 

@@ -389,9 +389,12 @@ METHOD_INFO: dict[str, MethodInfo] = {
 """One line per method of :data:`METHODS`, in its order, for ``shiftrl methods`` (a new method needs one here)."""
 
 
-TargetRatio = float | Literal["pair", "replace"] | None
-"""``TransferConfig.target_ratio``: None (the union), a share in (0, 1), ``"pair"`` (parity per (φ(s), a)) or
-``"replace"`` (the target in place of the source at its pairs)."""
+TargetRatio = float | Literal["pair", "contradicted", "replace"] | None
+"""``TransferConfig.target_ratio``: None (the union), a share in (0, 1), ``"pair"`` (parity per (φ(s), a)),
+``"contradicted"`` (parity only where the target contradicts the source) or ``"replace"`` (the target in place of
+the source at its pairs)."""
+PAIR_RATIOS = ("pair", "contradicted", "replace")
+"""The values of ``target_ratio`` that read the run's index of (φ(s), a) pairs."""
 LearnerStepsFrom = Literal["budget", "horizon"]
 """Where a run's learner step counts come from (:attr:`TransferConfig.learner_steps_from`)."""
 
@@ -483,7 +486,9 @@ class TransferConfig:
     Algorithm 2, where the target transitions count as often as they were seen. A number in (0, 1): that share of
     the data, target transitions repeated cyclically to reach it; 0.5 makes the target outvote the source where the
     two disagree about the same (s, a), and it also makes a few thousand random target transitions half of every
-    batch. ``"replace"``: the source's transitions at the pairs the target data hold left out of the learner's data
+    batch. ``"contradicted"``: ``"pair"``'s parity only at the pairs where some target transition reaches a
+    successor φ(s') that the source's transitions there never reach
+    (:func:`shiftrl.correction_maths.contradicted_pairs`), the union elsewhere. ``"replace"``: the source's transitions at the pairs the target data hold left out of the learner's data
     (before the method's correction), the union elsewhere: where the target has taken (s, a), its own outcomes are
     the learner's evidence. The default was 0.5 until the rule of docs/method.md ("The target share of the batch")
     chose the union (docs/runs/target_ratio_choice), and the union until the rule of "The target per (φ(s), a)
@@ -511,9 +516,9 @@ class TransferConfig:
                 f"interim_eval_episodes: expected None or a positive integer, got {self.interim_eval_episodes}"
             )
         ratio = self.target_ratio
-        expected = "expected None, 'pair', 'replace' or a number in (0, 1)"
+        expected = "expected None, 'pair', 'contradicted', 'replace' or a number in (0, 1)"
         if isinstance(ratio, str) or isinstance(ratio, bool):
-            if ratio not in ("pair", "replace"):
+            if ratio not in PAIR_RATIOS:
                 raise ValueError(f"target_ratio: {expected}, got {ratio!r}")
         elif ratio is not None and not (math.isfinite(ratio) and 0.0 < ratio < 1.0):
             raise ValueError(f"target_ratio: {expected}, got {ratio!r}")
@@ -571,7 +576,7 @@ def compose_training_data(
     corrector = SourceCorrector(
         spec.correction, correction or CorrectionConfig(), source, target, graph or GraphConfig()
     )
-    uses_pairs = target_ratio in ("pair", "replace") and spec.data.source and spec.data.target
+    uses_pairs = target_ratio in PAIR_RATIOS and spec.data.source and spec.data.target
     pairs = _TargetSupport(source, target, graph or GraphConfig()) if uses_pairs else None
     return _training_data(spec, corrector(classifier, evidence), target, target_ratio, pairs)[0]
 
@@ -600,10 +605,12 @@ def _training_data(
         n_source = len(source)
         parts.append(source)
     if spec.data.target:
-        if spec.data.source and target_ratio == "pair":
+        if spec.data.source and target_ratio in ("pair", "contradicted"):
             if pairs is None:
-                raise ValueError("target_ratio 'pair': expected the run's index of (φ(s), a) pairs, got None")
-            repeats = pairs.repeats(target)
+                raise ValueError(
+                    f"target_ratio {target_ratio!r}: expected the run's index of (φ(s), a) pairs, got None"
+                )
+            repeats = pairs.repeats(target) if target_ratio == "pair" else pairs.contradicted_repeats(target)
             info["target_repeated"] = float(repeats.sum()) / max(1, len(target))
             target = target.subset(np.repeat(np.arange(len(target)), repeats))
         elif spec.data.source and isinstance(target_ratio, float | int):
@@ -692,7 +699,7 @@ def run_transfer(
     target, graph, log = initial_target, None, _RunLog(config, seed)
     correct = SourceCorrector(spec.correction, config.correction, source, target, graph_cfg)
     # φ of the base graph config, not the method's: every method's target data weigh the same.
-    uses_pairs = config.target_ratio in ("pair", "replace") and spec.data.source and spec.data.target
+    uses_pairs = config.target_ratio in PAIR_RATIOS and spec.data.source and spec.data.target
     pairs = _TargetSupport(source, target, config.graph) if uses_pairs else None
     initial_steps, iteration_steps = learner_steps(config, source)
     if config.learner_steps_from != "budget":  # only then: older records stay byte-identical
