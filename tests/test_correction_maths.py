@@ -28,6 +28,12 @@ from shiftrl.correction_maths import (
     top_fraction_mask,
 )
 
+
+def key_rows(columns: int, max_rows: int, bound: int) -> st.SearchStrategy[np.ndarray]:
+    """Up to ``max_rows`` rows of ``columns`` integer keys in [−bound, bound]: few values, so rows repeat."""
+    return arrays(np.int64, st.tuples(st.integers(0, max_rows), st.just(columns)), elements=st.integers(-bound, bound))
+
+
 # A perfectly separable toy pair: the classifiers are certain, so eq. 14 gives huge log-ratios (−40 … −10 nats)
 # against rewards in [0, 1].
 TOY_DELTA = np.array([-40.0, -30.0, -20.0, -10.0])
@@ -210,8 +216,8 @@ def test_pair_functions_name_a_bad_input(function: Any, first: str, second: str)
 
 @settings(max_examples=50, deadline=None)
 @given(
-    arrays(np.int64, st.tuples(st.integers(0, 30), st.just(2)), elements=st.integers(-3, 3)),
-    arrays(np.int64, st.tuples(st.integers(0, 30), st.just(2)), elements=st.integers(-3, 3)),
+    key_rows(2, 30, 3),
+    key_rows(2, 30, 3),
 )
 def test_pair_support_mask_matches_a_set_lookup(pairs: np.ndarray, reference: np.ndarray) -> None:
     seen = {tuple(row) for row in reference.tolist()}
@@ -254,8 +260,8 @@ def test_contradicted_pairs_of_empty_and_bad_inputs() -> None:
 
 @settings(max_examples=50, deadline=None)
 @given(
-    arrays(np.int64, st.tuples(st.integers(0, 30), st.just(3)), elements=st.integers(-2, 2)),
-    arrays(np.int64, st.tuples(st.integers(0, 60), st.just(3)), elements=st.integers(-2, 2)),
+    key_rows(3, 30, 2),
+    key_rows(3, 60, 2),
 )
 def test_contradicted_pairs_matches_a_set_lookup(target: np.ndarray, source: np.ndarray) -> None:
     seen = {tuple(row) for row in source.tolist()}
@@ -273,8 +279,8 @@ def test_pair_parity_repeats_of_empty_inputs() -> None:
 
 @settings(max_examples=50, deadline=None)
 @given(
-    arrays(np.int64, st.tuples(st.integers(0, 30), st.just(2)), elements=st.integers(-2, 2)),
-    arrays(np.int64, st.tuples(st.integers(0, 60), st.just(2)), elements=st.integers(-2, 2)),
+    key_rows(2, 30, 2),
+    key_rows(2, 60, 2),
 )
 def test_pair_parity_repeats_brings_each_pair_level(target: np.ndarray, source: np.ndarray) -> None:
     repeats = pair_parity_repeats(target, source)
