@@ -492,7 +492,8 @@ class TransferConfig:
     (before the method's correction), the union elsewhere: where the target has taken (s, a), its own outcomes are
     the learner's evidence. The default was 0.5 until the rule of docs/method.md ("The target share of the batch")
     chose the union (docs/runs/target_ratio_choice), and the union until the rule of "The target per (φ(s), a)
-    pair" chose ``"pair"`` (docs/runs/target_ratio_pair_choice)."""
+    pair" chose ``"pair"`` (docs/runs/target_ratio_pair_choice); the rule of "Parity only where the target
+    contradicts the source" kept it (docs/runs/target_ratio_contradicted_choice)."""
     collect_deterministic: bool = False
     """Collect with the learned policy's mode instead of sampling from it (same for every method)."""
     eval_episodes: int = 10
