@@ -129,3 +129,19 @@ def test_a_malformed_rule_is_one_line(tmp_path: Path) -> None:
     (out / "config.json").write_text(json.dumps({**config, "collecting": "ours"}))
     with pytest.raises(ValueError, match=r"collecting: expected a list of method names, got 'ours'"):
         load_rule(out)
+
+
+def test_a_choice_on_part_of_its_suite_gives_no_verdict(tmp_path: Path) -> None:
+    _sweep(tmp_path, "one", {"target": [(1.0, 0.0)] * 2, "a": [(2.0, 0.0)] * 2})
+    out = _choice(tmp_path, [{"name": "one", "sweeps": ["one"]}])
+    config = json.loads((out / "config.json").read_text(encoding="utf-8"))
+    (out / "config.json").write_text(json.dumps({**config, "suite_size": 3}))
+    text = Path(report(out, runs_root=tmp_path)["table"]).read_text(encoding="utf-8")
+    assert "Not a verdict: 1 of the rule's 3 development tasks. With these so far: a." in text
+    assert "Recommended by the rule" not in text
+    (out / "config.json").write_text(json.dumps({**config, "suite_size": 1}))
+    assert "Recommended by the rule: **a**." in Path(report(out, runs_root=tmp_path)["table"]).read_text("utf-8")
+    for bad in (0, "14", True):
+        (out / "config.json").write_text(json.dumps({**config, "suite_size": bad}))
+        with pytest.raises(ValueError, match=r"config.json.suite_size: expected a positive number of tasks, got"):
+            report(out, runs_root=tmp_path)

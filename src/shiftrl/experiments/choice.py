@@ -26,6 +26,7 @@ takes on a task (a run shown to be step for step the other's; the table says so)
      "candidates": ["ours", "ours-auto"], "baselines": ["source", "target", "darc"],
      "floor": "ours",                           # optional: also at least this method's lower CI bound
      "collecting": ["target", "darc", "ours"],  # optional: collisions at most each one's upper CI bound
+     "suite_size": 14,                          # optional: the rule's tasks; fewer listed give no verdict
      "tasks": [{"name": "gridworld paper", "sweeps": ["gridworld_s14_paper", "gridworld_auto_paper"],
                 "metric": "final_score",        # optional (default final_score)
                 "where": {"n_initial_target": 200},  # optional: only records with these values ...
@@ -159,6 +160,16 @@ def load_rule(out: Path) -> Rule:
     if not isinstance(collecting, list) or not all(isinstance(m, str) for m in collecting):
         raise ValueError(f"{path}.collecting: expected a list of method names, got {collecting!r}")
     return Rule(floor, tuple(collecting))
+
+
+def load_suite_size(out: Path) -> int | None:
+    """The optional ``suite_size`` of the choice directory ``out``: how many development tasks its rule names (the
+    table gives no verdict while it lists fewer)."""
+    path = Path(out) / "config.json"
+    size = json.loads(path.read_text(encoding="utf-8")).get("suite_size")
+    if size is not None and (not isinstance(size, int) or isinstance(size, bool) or size < 1):
+        raise ValueError(f"{path}.suite_size: expected a positive number of tasks, got {size!r}")
+    return size
 
 
 def pool_records(task: ChoiceTask, root: Path, methods: set[str]) -> dict[str, dict[int, dict[str, Any]]]:
@@ -310,8 +321,11 @@ def _ci(s: Summary) -> str:
     return format_ci(s.mean, s.low, s.high)
 
 
-def table(results: Sequence[TaskResult], candidates: Sequence[str], recommended: str | None) -> str:
-    """The rule's table: per task the best baseline and each candidate (mean [CI], holds, collisions)."""
+def table(
+    results: Sequence[TaskResult], candidates: Sequence[str], recommended: str | None, suite_size: int | None = None
+) -> str:
+    """The rule's table: per task the best baseline and each candidate (mean [CI], holds, collisions). With
+    ``suite_size`` (the rule's number of development tasks) above the tasks given, no recommendation."""
     header = ["task", "metric", "best baseline", *candidates]
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * len(candidates)) + "|"]
     for r in results:
@@ -332,6 +346,11 @@ def table(results: Sequence[TaskResult], candidates: Sequence[str], recommended:
     totals = [f"{sum(r.holds[m] for r in results)} of {len(results)}" for m in candidates]
     lines.append("| " + " | ".join(["**holds on**", "", "", *totals]) + " |")
     text = "\n".join(lines) + "\n"
+    if suite_size is not None and len(results) < suite_size:  # a rule applied to part of its suite chooses nothing
+        return text + (
+            f"\nNot a verdict: {len(results)} of the rule's {suite_size} development tasks. With these so far: "
+            f"{recommended or '—'}.\n"
+        )
     return text + f"\nRecommended by the rule: **{recommended or '—'}**.\n"
 
 
@@ -345,7 +364,7 @@ def report(out: Path, runs_root: Path | None = None) -> dict[str, Path]:
     rule = load_rule(out)
     root = out.parent if runs_root is None else runs_root
     results, recommended = choose(candidates, baselines, tasks, root, rule)
-    body = table(results, candidates, recommended)
+    body = table(results, candidates, recommended, load_suite_size(out))
     also = ""
     if rule.floor is not None:
         also += f" It must also reach the lower end of the CI of `{rule.floor}`'s mean (`below floor` if not)."
