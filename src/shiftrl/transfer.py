@@ -488,12 +488,13 @@ class TransferConfig:
     two disagree about the same (s, a), and it also makes a few thousand random target transitions half of every
     batch. ``"contradicted"``: ``"pair"``'s parity only at the pairs where some target transition reaches a
     successor φ(s') that the source's transitions there never reach
-    (:func:`shiftrl.correction_maths.contradicted_pairs`), the union elsewhere. ``"replace"``: the source's transitions at the pairs the target data hold left out of the learner's data
-    (before the method's correction), the union elsewhere: where the target has taken (s, a), its own outcomes are
-    the learner's evidence. The default was 0.5 until the rule of docs/method.md ("The target share of the batch")
-    chose the union (docs/runs/target_ratio_choice), and the union until the rule of "The target per (φ(s), a)
-    pair" chose ``"pair"`` (docs/runs/target_ratio_pair_choice); the rule of "Parity only where the target
-    contradicts the source" kept it (docs/runs/target_ratio_contradicted_choice)."""
+    (:func:`shiftrl.correction_maths.contradicted_pairs`), the union elsewhere. ``"replace"``: the source's
+    transitions at the pairs the target data hold left out of the learner's data (before the method's correction),
+    the union elsewhere: where the target has taken (s, a), its own outcomes are the learner's evidence. The
+    default was 0.5 until the rule of docs/method.md ("The target share of the batch") chose the union
+    (docs/runs/target_ratio_choice), and the union until the rule of "The target per (φ(s), a) pair" chose
+    ``"pair"`` (docs/runs/target_ratio_pair_choice); the rule of "Parity only where the target contradicts the
+    source" kept it (docs/runs/target_ratio_contradicted_choice)."""
     collect_deterministic: bool = False
     """Collect with the learned policy's mode instead of sampling from it (same for every method)."""
     eval_episodes: int = 10
