@@ -538,7 +538,7 @@ class _TargetSupport:
             self.actions = make_action_embedding(graph).fit(np.concatenate([source.actions, target.actions]))
         self.source_keys = _pair_keys(source, self.embedding, self.actions)
         self.target_keys = np.zeros((0, 2), dtype=np.int64)
-        self._source_next: np.ndarray | None = None  # φ(s') keys, on first use ("contradicted" only)
+        self._source_rows: np.ndarray | None = None  # (φ(s), a, φ(s')) rows, on first use ("contradicted" only)
         self._target_next = np.zeros(0, dtype=np.int64)
         self._source = source
 
@@ -553,14 +553,14 @@ class _TargetSupport:
     def _next_keys(self, target: TransitionDataset) -> tuple[np.ndarray, np.ndarray]:
         """(N_source, 3) and (N_target, 3) int64 rows (φ(s), a, φ(s')), the target's keyed as :meth:`_key` does."""
         self._key(target)
-        if self._source_next is None:
-            self._source_next = self.embedding.keys(self._source.next_observations).astype(np.int64)
+        if self._source_rows is None:  # the source is fixed: its rows are stacked once
+            next_keys = self.embedding.keys(self._source.next_observations).astype(np.int64)
+            self._source_rows = np.column_stack([self.source_keys, next_keys])
         n = len(self._target_next)
         if len(target) > n:
             added = self.embedding.keys(target.next_observations[n:]).astype(np.int64)
             self._target_next = np.concatenate([self._target_next, added])
-        source = np.column_stack([self.source_keys, self._source_next])
-        return source, np.column_stack([self.target_keys, self._target_next])
+        return self._source_rows, np.column_stack([self.target_keys, self._target_next])
 
     def __call__(self, target: TransitionDataset) -> np.ndarray:
         """(N_source,) bool: the source transitions whose pair the target data hold."""

@@ -348,13 +348,20 @@ def sticky_evidence_choice(
 
 
 # ------------------------------------------------------------------------------------------- support gate
-def _pairs(name: str, pairs: np.ndarray) -> np.ndarray:
-    arr = np.asarray(pairs)
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"{name}: expected shape (N, 2) of (state key, action key) rows, got {arr.shape}")
+_KEY_COLUMNS = {2: "(state key, action key)", 3: "(state key, action key, next-state key)"}
+
+
+def _key_rows(name: str, rows: np.ndarray, columns: int) -> np.ndarray:
+    arr = np.asarray(rows)
+    if arr.ndim != 2 or arr.shape[1] != columns:
+        raise ValueError(f"{name}: expected shape (N, {columns}) of {_KEY_COLUMNS[columns]} rows, got {arr.shape}")
     if arr.dtype.kind not in "iu":
         raise TypeError(f"{name}: expected integer keys, got dtype {arr.dtype}")
     return arr.astype(np.int64, copy=False)
+
+
+def _pairs(name: str, pairs: np.ndarray) -> np.ndarray:
+    return _key_rows(name, pairs, 2)
 
 
 def _pair_codes(p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -411,17 +418,6 @@ def pair_parity_repeats(target_pairs: np.ndarray, source_pairs: np.ndarray) -> n
     return out
 
 
-def _triples(name: str, rows: np.ndarray) -> np.ndarray:
-    arr = np.asarray(rows)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(
-            f"{name}: expected shape (N, 3) of (state key, action key, next-state key) rows, got {arr.shape}"
-        )
-    if arr.dtype.kind not in "iu":
-        raise TypeError(f"{name}: expected integer keys, got dtype {arr.dtype}")
-    return arr.astype(np.int64, copy=False)
-
-
 def contradicted_pairs(target_transitions: np.ndarray, source_transitions: np.ndarray) -> np.ndarray:
     """Which target transitions sit at a pair where the target contradicts the source: ``(M, 3), (N, 3) -> (M,)``
     bool, rows (φ(s), a, φ(s')) keys.
@@ -433,8 +429,8 @@ def contradicted_pairs(target_transitions: np.ndarray, source_transitions: np.nd
     do not disagree under φ, whatever the counts. (``TransferConfig.target_ratio = "contradicted"``; why in
     docs/method.md, "Parity only where the target contradicts the source".)
     """
-    t = _triples("target_transitions", target_transitions)
-    s = _triples("source_transitions", source_transitions)
+    t = _key_rows("target_transitions", target_transitions, 3)
+    s = _key_rows("source_transitions", source_transitions, 3)
     if len(t) == 0 or len(s) == 0:
         return np.zeros(len(t), dtype=bool)
     codes_t, codes_s = _pair_codes(t[:, :2], s[:, :2])
