@@ -8,7 +8,16 @@ from pathlib import Path
 
 import pytest
 
-from shiftrl.experiments.choice import choose, load_choice, load_rule, report
+from shiftrl.experiments.choice import (
+    ChoiceConfig,
+    ChoiceTask,
+    Rule,
+    choose,
+    load_choice,
+    load_config,
+    load_rule,
+    report,
+)
 from shiftrl.experiments.sweeps import rebuild_report
 from shiftrl.report import RUN_FILE_FORMAT, mean_ci
 
@@ -145,3 +154,15 @@ def test_a_choice_on_part_of_its_suite_gives_no_verdict(tmp_path: Path) -> None:
         (out / "config.json").write_text(json.dumps({**config, "suite_size": bad}))
         with pytest.raises(ValueError, match=r"config.json.suite_size: expected a positive number of tasks, got"):
             report(out, runs_root=tmp_path)
+
+
+def test_load_config_reads_every_field_of_the_choice_directory(tmp_path: Path) -> None:
+    task = {"name": "one", "sweeps": ["one", "one_b"], "where": {"n": 2}, "same_as": {"a": "x"}}
+    out = _choice(tmp_path, [task])
+    config = json.loads((out / "config.json").read_text(encoding="utf-8"))
+    extra = {"floor": "ours", "collecting": ["target", "a"], "suite_size": 4}
+    (out / "config.json").write_text(json.dumps({**config, **extra}), encoding="utf-8")
+    expected_task = ChoiceTask("one", ("one", "one_b"), where={"n": 2}, same_as={"a": "x"})
+    rule = Rule("ours", ("target", "a"))
+    assert load_config(out) == ChoiceConfig(("a", "b"), ("target", "source"), (expected_task,), rule, 4)
+    assert load_choice(out) == (["a", "b"], ["target", "source"], [expected_task]) and load_rule(out) == rule

@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "ChoiceConfig",
     "ChoiceTask",
     "Rule",
     "Summary",
@@ -51,6 +52,7 @@ __all__ = [
     "choose",
     "collisions_upper_bound",
     "load_choice",
+    "load_config",
     "load_rule",
     "lower_bound",
     "pool_records",
@@ -125,12 +127,28 @@ def required_field(data: Mapping[str, Any], key: str, kind: type, where: str) ->
     return value
 
 
-def load_choice(out: Path) -> tuple[list[str], list[str], list[ChoiceTask]]:
-    """Candidates, baselines and tasks of the choice directory ``out`` (``out/config.json``)."""
+@dataclass(frozen=True)
+class ChoiceConfig:
+    """A choice directory's ``config.json``, read and checked once."""
+
+    candidates: tuple[str, ...]
+    """The methods the rule chooses between."""
+    baselines: tuple[str, ...]
+    """The methods whose best lower CI bound a candidate must reach."""
+    tasks: tuple[ChoiceTask, ...]
+    """The development tasks, each the sweeps whose records it pools."""
+    rule: Rule = Rule()
+    """The optional ``floor`` and ``collecting`` conditions."""
+    suite_size: int | None = None
+    """How many development tasks the rule names: the table gives no verdict while fewer are listed."""
+
+
+def load_config(out: Path) -> ChoiceConfig:
+    """The choice directory ``out``'s ``config.json``; a field of the wrong kind is one line naming it."""
     path = Path(out) / "config.json"
     data = json.loads(path.read_text(encoding="utf-8"))
-    candidates = [str(m) for m in required_field(data, "candidates", list, str(path))]
-    baselines = [str(m) for m in required_field(data, "baselines", list, str(path))]
+    candidates = tuple(str(m) for m in required_field(data, "candidates", list, str(path)))
+    baselines = tuple(str(m) for m in required_field(data, "baselines", list, str(path)))
     tasks = []
     for i, raw in enumerate(required_field(data, "tasks", list, str(path))):
         where = f"{path}: tasks[{i}]"
@@ -146,30 +164,27 @@ def load_choice(out: Path) -> tuple[list[str], list[str], list[ChoiceTask]]:
         )
     if not candidates or not tasks:
         raise ValueError(f"{path}: expected at least one candidate and one task")
-    return candidates, baselines, tasks
-
-
-def load_rule(out: Path) -> Rule:
-    """The optional ``floor`` and ``collecting`` of the choice directory ``out`` (absent: the rule without them)."""
-    path = Path(out) / "config.json"
-    data = json.loads(path.read_text(encoding="utf-8"))
     floor = data.get("floor")
     if floor is not None and not isinstance(floor, str):
         raise ValueError(f"{path}.floor: expected a method name, got {floor!r}")
     collecting = data.get("collecting", [])
     if not isinstance(collecting, list) or not all(isinstance(m, str) for m in collecting):
         raise ValueError(f"{path}.collecting: expected a list of method names, got {collecting!r}")
-    return Rule(floor, tuple(collecting))
-
-
-def load_suite_size(out: Path) -> int | None:
-    """The optional ``suite_size`` of the choice directory ``out``: how many development tasks its rule names (the
-    table gives no verdict while it lists fewer)."""
-    path = Path(out) / "config.json"
-    size = json.loads(path.read_text(encoding="utf-8")).get("suite_size")
+    size = data.get("suite_size")
     if size is not None and (not isinstance(size, int) or isinstance(size, bool) or size < 1):
         raise ValueError(f"{path}.suite_size: expected a positive number of tasks, got {size!r}")
-    return size
+    return ChoiceConfig(candidates, baselines, tuple(tasks), Rule(floor, tuple(collecting)), size)
+
+
+def load_choice(out: Path) -> tuple[list[str], list[str], list[ChoiceTask]]:
+    """Candidates, baselines and tasks of the choice directory ``out`` (:func:`load_config`)."""
+    config = load_config(out)
+    return list(config.candidates), list(config.baselines), list(config.tasks)
+
+
+def load_rule(out: Path) -> Rule:
+    """The optional ``floor`` and ``collecting`` of the choice directory ``out`` (absent: the rule without them)."""
+    return load_config(out).rule
 
 
 def pool_records(task: ChoiceTask, root: Path, methods: set[str]) -> dict[str, dict[int, dict[str, Any]]]:
@@ -360,11 +375,11 @@ def report(out: Path, runs_root: Path | None = None) -> dict[str, Path]:
     from shiftrl._io import atomic_write_text
 
     out = Path(out)
-    candidates, baselines, tasks = load_choice(out)
-    rule = load_rule(out)
+    config = load_config(out)
+    candidates, baselines, rule = list(config.candidates), list(config.baselines), config.rule
     root = out.parent if runs_root is None else runs_root
-    results, recommended = choose(candidates, baselines, tasks, root, rule)
-    body = table(results, candidates, recommended, load_suite_size(out))
+    results, recommended = choose(candidates, baselines, list(config.tasks), root, rule)
+    body = table(results, candidates, recommended, config.suite_size)
     also = ""
     if rule.floor is not None:
         also += f" It must also reach the lower end of the CI of `{rule.floor}`'s mean (`below floor` if not)."
