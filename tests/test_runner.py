@@ -259,6 +259,20 @@ def test_run_files_say_when_and_with_which_code_and_a_resume_counts_other_code(
     assert f"runs already finished in {tmp_path}\n" in stream.getvalue()
 
 
+def test_run_files_say_on_what_platform_with_every_numerical_packages_version(tmp_path: Path) -> None:
+    import platform
+    from importlib import metadata
+
+    from shiftrl.experiments.runner import PLATFORM_PACKAGES, platform_provenance
+
+    _sweep(tmp_path)
+    payload = json.loads(sorted((tmp_path / "runs").glob("*.json"))[0].read_text())
+    assert payload["platform"] == platform_provenance()
+    assert set(payload["platform"]) == {"python", "machine", "cpu", "cpu_vector", *PLATFORM_PACKAGES}
+    assert payload["platform"]["python"] == platform.python_version()
+    assert payload["platform"]["numpy"] == metadata.version("numpy") and payload["platform"]["cpu"]
+
+
 def test_code_provenance_names_this_checkouts_commit() -> None:
     import shiftrl
     from shiftrl.experiments.runner import code_provenance

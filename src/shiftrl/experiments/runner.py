@@ -15,7 +15,9 @@ Resume: re-running skips every run whose file is valid for its spec. A file that
 a run file, or was written for a different config/seed is reported by name (one line) and recomputed.
 
 Provenance: each run file also says when the run finished (``finished``, UTC) and with which code (``code``:
-shiftrl's version and, from a git checkout, the commit, ``+dirty`` with uncommitted changes under the package).
+shiftrl's version and, from a git checkout, the commit, ``+dirty`` with uncommitted changes under the package)
+and on what (``platform``: Python, the CPU and the numerical packages' versions, which can round a record differently
+at the same commit).
 A run id names a config, not the code, so a resume also reuses runs made at other commits; it says how many.
 
 Backends: ``local`` (default) — a process pool (``forkserver`` with torch preloaded, else ``spawn``; never
@@ -79,6 +81,7 @@ from shiftrl._lifeline import Lifeline, exit_with_owner, set_parent_death_signal
 from shiftrl.config import config_id, to_dict
 
 __all__ = [
+    "PLATFORM_PACKAGES",
     "ProgressCallback",
     "RunFn",
     "RunSpec",
@@ -88,6 +91,7 @@ __all__ = [
     "execute_run",
     "grid",
     "load_run_file",
+    "platform_provenance",
     "run_sweep",
 ]
 
@@ -354,6 +358,50 @@ def code_provenance() -> dict[str, str]:
     return {"shiftrl": __version__, "commit": commit}
 
 
+PLATFORM_PACKAGES = ("numpy", "scipy", "torch", "gymnasium", "highway-env", "mujoco", "scikit-learn")
+"""The installed packages whose versions :func:`platform_provenance` records: those that compute a record's
+numbers, and that ``pyproject.toml`` bounds from below only."""
+
+
+_VECTOR_EXTENSIONS = ("avx512f", "avx2", "avx", "sse4_2", "asimd")
+
+
+@functools.cache
+def platform_provenance() -> dict[str, str]:
+    """What can change a record at the same commit (docs/results.md, "what reproduces where"): ``{"python": ...,
+    "machine": ..., "cpu": ..., "cpu_vector": ..., <package>: version for each of PLATFORM_PACKAGES}``. The CPU is
+    the first ``model name`` of ``/proc/cpuinfo`` (else ``platform.processor()``) and ``cpu_vector`` the widest of
+    its vector extensions (``avx512f``, ``avx2``, ...; ``""`` where unknown); a package not installed is ``""``.
+    Constant for a process, so computed once; nothing is imported."""
+    import platform
+    from importlib import metadata
+
+    cpu, flags = platform.processor(), set[str]()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as info:
+            fields = dict(line.split(":", 1) for line in info.read().split("\n\n")[0].splitlines() if ":" in line)
+        fields = {key.strip(): value.strip() for key, value in fields.items()}
+        cpu, flags = fields.get("model name", cpu), set(fields.get("flags", "").split())
+    except OSError:
+        pass
+    # torch's CPU kernels are chosen by the widest vector instructions the CPU has: the likeliest source of rounding
+    # that differs between two machines at the same commit.
+    vector = next((name for name in _VECTOR_EXTENSIONS if name in flags), "")
+    versions = {}
+    for name in PLATFORM_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = ""
+    return {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "cpu": cpu,
+        "cpu_vector": vector,
+        **versions,
+    }
+
+
 def _run_file_payload(spec: RunSpec, record: dict[str, Any], seconds: float) -> dict[str, Any]:
     from shiftrl.report import RUN_FILE_FORMAT
 
@@ -367,6 +415,7 @@ def _run_file_payload(spec: RunSpec, record: dict[str, Any], seconds: float) -> 
         "wall_seconds": round(seconds, 3),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "code": code_provenance(),
+        "platform": platform_provenance(),
     }
 
 
