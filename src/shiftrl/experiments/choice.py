@@ -376,9 +376,9 @@ def report(out: Path, runs_root: Path | None = None) -> dict[str, Path]:
 
     out = Path(out)
     config = load_config(out)
-    candidates, baselines, rule = list(config.candidates), list(config.baselines), config.rule
+    candidates, baselines, rule = config.candidates, config.baselines, config.rule
     root = out.parent if runs_root is None else runs_root
-    results, recommended = choose(candidates, baselines, list(config.tasks), root, rule)
+    results, recommended = choose(candidates, baselines, config.tasks, root, rule)
     body = table(results, candidates, recommended, config.suite_size)
     also = ""
     if rule.floor is not None:

@@ -379,8 +379,9 @@ def platform_provenance() -> dict[str, str]:
     cpu, flags = platform.processor(), set[str]()
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as info:
-            fields = dict(line.split(":", 1) for line in info.read().split("\n\n")[0].splitlines() if ":" in line)
-        fields = {key.strip(): value.strip() for key, value in fields.items()}
+            first = info.read().split("\n\n")[0]  # the first processor's block
+        pairs = (line.split(":", 1) for line in first.splitlines() if ":" in line)
+        fields = {key.strip(): value.strip() for key, value in pairs}
         cpu, flags = fields.get("model name", cpu), set(fields.get("flags", "").split())
     except OSError:
         pass
