@@ -166,3 +166,23 @@ def test_load_config_reads_every_field_of_the_choice_directory(tmp_path: Path) -
     rule = Rule("ours", ("target", "a"))
     assert load_config(out) == ChoiceConfig(("a", "b"), ("target", "source"), (expected_task,), rule, 4)
     assert load_choice(out) == (["a", "b"], ["target", "source"], [expected_task]) and load_rule(out) == rule
+
+
+def test_only_reads_the_named_methods_of_a_sweep(tmp_path: Path) -> None:
+    _sweep(tmp_path, "old", {"target": [(1.0, 4.0)] * 2, "a": [(9.0, 0.0)] * 2, "b": [(9.0, 0.0)] * 2})
+    _sweep(tmp_path, "new", {"a": [(0.5, 0.0)] * 2, "b": [(2.0, 0.0)] * 2})
+    out = _choice(tmp_path, [{"name": "one", "sweeps": ["new", "old"], "only": {"old": ["target"]}}])
+    results, recommended = choose(*load_choice(out), tmp_path)  # without only, a's records would disagree
+    assert results[0].candidates["a"].mean == 0.5 and results[0].baselines["target"].mean == 1.0  # type: ignore[union-attr]
+    assert results[0].holds == {"a": False, "b": True} and recommended == "b"
+    assert load_config(out).tasks[0].only == {"old": ("target",)}
+    config = json.loads((out / "config.json").read_text(encoding="utf-8"))
+    for only, message in (
+        ({"other": ["target"]}, r"tasks\[0\]\.only: 'other' is not one of the task's sweeps"),
+        ({"old": "target"}, r"tasks\[0\]\.only\.old: expected a list of method names, got 'target'"),
+        (["old"], r"tasks\[0\]\.only: expected an object of sweep: \[methods\], got \['old'\]"),
+    ):
+        bad = {**config, "tasks": [{**config["tasks"][0], "only": only}]}
+        (out / "config.json").write_text(json.dumps(bad), encoding="utf-8")
+        with pytest.raises(ValueError, match=message):
+            load_config(out)

@@ -18,7 +18,9 @@ A candidate that fails a condition is marked by the first one it fails (``below`
 
 Records of one method and seed found in two sweeps of a task must agree on the metric (the sweeps then repeat a
 run); otherwise the report refuses to pool them. ``same_as`` maps a candidate to the method whose records it
-takes on a task (a run shown to be step for step the other's; the table says so).
+takes on a task (a run shown to be step for step the other's; the table says so). ``only`` reads some methods
+alone from a sweep: the baselines that do not depend on a setting, from a sweep whose other methods ran at another
+value of it.
 
 ``config.json``::
 
@@ -31,7 +33,8 @@ takes on a task (a run shown to be step for step the other's; the table says so)
                 "metric": "final_score",        # optional (default final_score)
                 "where": {"n_initial_target": 200},  # optional: only records with these values ...
                 "budget_free": ["source"],      # ... except these methods' (one budget-free run)
-                "same_as": {"ours-auto": "ours-filtered-supported"}}]}  # optional
+                "same_as": {"ours-auto": "ours-filtered-supported"},  # optional
+                "only": {"gridworld_s14_paper": ["source", "target"]}}]}  # optional: these methods' records alone
 """
 
 from __future__ import annotations
@@ -75,6 +78,8 @@ class ChoiceTask:
     where: Mapping[str, Any] = field(default_factory=dict)
     budget_free: tuple[str, ...] = ()
     same_as: Mapping[str, str] = field(default_factory=dict)
+    only: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    """sweep → the methods whose records are read from it (absent: every method's)."""
 
 
 @dataclass(frozen=True)
@@ -143,6 +148,19 @@ class ChoiceConfig:
     """How many development tasks the rule names: the table gives no verdict while fewer are listed."""
 
 
+def _only(raw: Mapping[str, Any], where: str) -> dict[str, tuple[str, ...]]:
+    """A task's optional ``only``: each key one of its sweeps, each value a list of method names."""
+    only = raw.get("only", {})
+    if not isinstance(only, dict):
+        raise ValueError(f"{where}.only: expected an object of sweep: [methods], got {only!r}")
+    for sweep, methods in only.items():
+        if sweep not in raw.get("sweeps", []):
+            raise ValueError(f"{where}.only: {sweep!r} is not one of the task's sweeps {raw.get('sweeps')}")
+        if not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
+            raise ValueError(f"{where}.only.{sweep}: expected a list of method names, got {methods!r}")
+    return {str(k): tuple(v) for k, v in only.items()}
+
+
 def load_config(out: Path) -> ChoiceConfig:
     """The choice directory ``out``'s ``config.json``; a field of the wrong kind is one line naming it."""
     path = Path(out) / "config.json"
@@ -160,6 +178,7 @@ def load_config(out: Path) -> ChoiceConfig:
                 where=dict(raw.get("where", {})),
                 budget_free=tuple(str(m) for m in raw.get("budget_free", ())),
                 same_as={str(k): str(v) for k, v in dict(raw.get("same_as", {})).items()},
+                only=_only(raw, where),
             )
         )
     if not candidates or not tasks:
@@ -200,7 +219,7 @@ def pool_records(task: ChoiceTask, root: Path, methods: set[str]) -> dict[str, d
             raise ValueError(f"task {task.name!r}: no sweep directory {directory}")
         for rec in load_records(directory):
             method, seed = str(rec["method"]), int(rec["seed"])
-            if method not in methods:
+            if method not in methods or (sweep in task.only and method not in task.only[sweep]):
                 continue
             if method not in task.budget_free and any(rec.get(k) != v for k, v in task.where.items()):
                 continue
