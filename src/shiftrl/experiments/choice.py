@@ -148,14 +148,14 @@ class ChoiceConfig:
     """How many development tasks the rule names: the table gives no verdict while fewer are listed."""
 
 
-def _only(raw: Mapping[str, Any], where: str) -> dict[str, tuple[str, ...]]:
-    """A task's optional ``only``: each key one of its sweeps, each value a list of method names."""
+def _only(raw: Mapping[str, Any], sweeps: tuple[str, ...], where: str) -> dict[str, tuple[str, ...]]:
+    """A task's optional ``only``: each key one of its ``sweeps``, each value a list of method names."""
     only = raw.get("only", {})
     if not isinstance(only, dict):
         raise ValueError(f"{where}.only: expected an object of sweep: [methods], got {only!r}")
     for sweep, methods in only.items():
-        if sweep not in raw.get("sweeps", []):
-            raise ValueError(f"{where}.only: {sweep!r} is not one of the task's sweeps {raw.get('sweeps')}")
+        if sweep not in sweeps:
+            raise ValueError(f"{where}.only: {sweep!r} is not one of the task's sweeps {list(sweeps)}")
         if not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
             raise ValueError(f"{where}.only.{sweep}: expected a list of method names, got {methods!r}")
     return {str(k): tuple(v) for k, v in only.items()}
@@ -170,15 +170,17 @@ def load_config(out: Path) -> ChoiceConfig:
     tasks = []
     for i, raw in enumerate(required_field(data, "tasks", list, str(path))):
         where = f"{path}: tasks[{i}]"
+        name = str(required_field(raw, "name", str, where))  # checked in this order: name, then sweeps
+        sweeps = tuple(str(s) for s in required_field(raw, "sweeps", list, where))
         tasks.append(
             ChoiceTask(
-                name=str(required_field(raw, "name", str, where)),
-                sweeps=tuple(str(s) for s in required_field(raw, "sweeps", list, where)),
+                name=name,
+                sweeps=sweeps,
                 metric=str(raw.get("metric", "final_score")),
                 where=dict(raw.get("where", {})),
                 budget_free=tuple(str(m) for m in raw.get("budget_free", ())),
                 same_as={str(k): str(v) for k, v in dict(raw.get("same_as", {})).items()},
-                only=_only(raw, where),
+                only=_only(raw, sweeps, where),
             )
         )
     if not candidates or not tasks:
