@@ -8,6 +8,7 @@ keep that process group. A SIGKILL goes to the main process only — the others 
 from __future__ import annotations
 
 import io
+import json
 import multiprocessing as mp
 import os
 import shlex
@@ -316,6 +317,10 @@ def test_ctrl_c_stops_a_sweep_keeps_its_runs_and_a_resume_gives_the_same_results
     after = _run_files(out)
     assert len(after) < len(specs), "the interrupt must land mid-sweep"
     assert all(after.get(name) == data for name, data in before.items()), "a finished run was lost or changed"
+    # The summaries hold exactly the runs finished before the interrupt (a resume rewrites them whole).
+    timings = json.loads((out / "timings.json").read_text())
+    assert sorted(f"{rid}.json" for rid in timings) == sorted(after)
+    assert len(json.loads((out / "results.json").read_text())) == len(after)
     assert not list((out / "runs").glob(".*.tmp"))
     new: list[str] = []
     run_sweep(

@@ -8,7 +8,8 @@ iterations``). :func:`run_sweep` executes a list of :class:`RunSpec` and keeps e
     OUT/runs/<run_id>.json   one finished run (written atomically when it finishes): record + its config/seed
     OUT/runs/<run_id>.<name> files the run handed back (``artifacts``, e.g. ``policy.pt``), written just before
     OUT/errors/<run_id>.txt  traceback of a failed run (removed once the run succeeds)
-    OUT/results.json         every finished record, in spec order (byte-identical for identical specs)
+    OUT/results.json         every finished record, in spec order (byte-identical for identical specs); a sweep stopped
+                             by Ctrl-C leaves the ones finished so far
     OUT/timings.json         wall seconds per run — kept out of the records so those stay byte-identical
 
 Resume: re-running skips every run whose file is valid for its spec. A file that is not valid JSON, is not
@@ -676,18 +677,21 @@ def run_sweep(
             if payloads:
                 reused = _other_code(list(payloads.values()))
                 display.message(f"resuming: {len(payloads)} of {len(specs)} runs already finished in {out}{reused}")
-            if pending:
-                if backend == "inline":
-                    _run_inline(run_fn, pending, display, finish)
-                elif backend == "local":
-                    _run_local(run_fn, pending, workers, display, finish)
-                else:
-                    _run_ray(run_fn, pending, workers, address, display, finish)
-
-            records = [payloads[rid]["record"] for rid in run_ids if rid in payloads]
-            atomic_write_text(out / "results.json", _dumps(records))
-            timings = {rid: payloads[rid]["wall_seconds"] for rid in run_ids if rid in payloads}
-            atomic_write_text(out / "timings.json", _dumps(timings))
+            try:
+                if pending:
+                    if backend == "inline":
+                        _run_inline(run_fn, pending, display, finish)
+                    elif backend == "local":
+                        _run_local(run_fn, pending, workers, display, finish)
+                    else:
+                        _run_ray(run_fn, pending, workers, address, display, finish)
+            finally:
+                # Also when stopped by Ctrl-C: the summaries then hold the runs finished so far, and a
+                # resume rewrites them whole.
+                records = [payloads[rid]["record"] for rid in run_ids if rid in payloads]
+                atomic_write_text(out / "results.json", _dumps(records))
+                timings = {rid: payloads[rid]["wall_seconds"] for rid in run_ids if rid in payloads}
+                atomic_write_text(out / "timings.json", _dumps(timings))
             computed = len(pending) - len(failures)
             display.message(
                 f"{len(records)} of {len(specs)} runs finished ({computed} computed now, {len(failures)} failed) "
