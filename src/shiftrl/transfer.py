@@ -478,23 +478,24 @@ class TransferConfig:
     correction: CorrectionConfig = field(default_factory=CorrectionConfig)
     """Bounded uses of the classifiers by ``ours-filtered`` / ``darc-filtered`` and their ablations (reward-scale
     Δr, source filter, relative η); the paper's methods ignore it."""
-    target_ratio: TargetRatio = "pair"
-    """How much target data weigh in the learner's training data when a method uses both. ``"pair"`` (the
-    default): at every pair (φ(s), a) the target data hold, their transitions repeated until they count as much as
-    the source's there (φ as ``graph`` names it, the same for every method;
-    :func:`shiftrl.correction_maths.pair_parity_repeats`), elsewhere the union. None: the plain union of
+    target_ratio: TargetRatio = "contradicted"
+    """How much target data weigh in the learner's training data when a method uses both. ``"contradicted"`` (the
+    default): at the pairs (φ(s), a) where some target transition reaches a successor φ(s') that the source's
+    transitions there never reach (:func:`shiftrl.correction_maths.contradicted_pairs`), the target's transitions
+    repeated until they count as much as the source's there; the union elsewhere (φ as ``graph`` names it, the same
+    for every method). ``"pair"``: that parity at every pair the target data hold
+    (:func:`shiftrl.correction_maths.pair_parity_repeats`), the union elsewhere. None: the plain union of
     Algorithm 2, where the target transitions count as often as they were seen. A number in (0, 1): that share of
     the data, target transitions repeated cyclically to reach it; 0.5 makes the target outvote the source where the
     two disagree about the same (s, a), and it also makes a few thousand random target transitions half of every
-    batch. ``"contradicted"``: ``"pair"``'s parity only at the pairs where some target transition reaches a
-    successor φ(s') that the source's transitions there never reach
-    (:func:`shiftrl.correction_maths.contradicted_pairs`), the union elsewhere. ``"replace"``: the source's
-    transitions at the pairs the target data hold left out of the learner's data (before the method's correction),
-    the union elsewhere: where the target has taken (s, a), its own outcomes are the learner's evidence. The
-    default was 0.5 until the rule of docs/method.md ("The target share of the batch") chose the union
-    (docs/runs/target_ratio_choice), and the union until the rule of "The target per (φ(s), a) pair" chose
-    ``"pair"`` (docs/runs/target_ratio_pair_choice); the rule of "Parity only where the target contradicts the
-    source" kept it (docs/runs/target_ratio_contradicted_choice)."""
+    batch. ``"replace"``: the source's transitions at the pairs the target data hold left out of the learner's data
+    (before the method's correction), the union elsewhere: where the target has taken (s, a), its own outcomes are
+    the learner's evidence. The default was 0.5 until the rule of docs/method.md ("The target share of the batch")
+    chose the union (docs/runs/target_ratio_choice), the union until the rule of "The target per (φ(s), a) pair"
+    chose ``"pair"`` (docs/runs/target_ratio_pair_choice; "Parity only where the target contradicts the source"
+    kept it, docs/runs/target_ratio_contradicted_choice), and ``"pair"`` until the rule of "The target share under
+    issue 35's 'no table gets worse'" chose ``"contradicted"``: at ``"pair"`` the paper's method loses the
+    gridworld's optimum on two layouts."""
     collect_deterministic: bool = False
     """Collect with the learned policy's mode instead of sampling from it (same for every method)."""
     eval_episodes: int = 10
@@ -569,7 +570,8 @@ def compose_training_data(
     With both and a numeric ``target_ratio``, target transitions are repeated cyclically so that they make up that
     share of the result (``round(ratio / (1 − ratio) · n_source)`` rows, counting the source transitions the method
     keeps; never fewer than the target data itself); with ``"pair"``, each is repeated as
-    :func:`shiftrl.correction.target_pair_repeats` says, against the whole source; with ``"replace"``, the source
+    :func:`shiftrl.correction.target_pair_repeats` says, against the whole source; with ``"contradicted"``, the
+    same but only at the pairs where the target contradicts the source; with ``"replace"``, the source
     transitions at pairs the target data hold (:func:`target_support`) are left out. ``correction`` is the run's :class:`CorrectionConfig` that a
     :class:`shiftrl.correction.Bounded` method reads (default ``CorrectionConfig()``). ``graph`` names φ for a
     support-gated method (default ``GraphConfig()``). ``evidence`` is the classifiers' held-out diagnostics, which
