@@ -281,7 +281,10 @@ def test_sigkill_of_an_envpool_owner_leaves_no_worker(tmp_path: Path, context: s
 
 
 @pytest.mark.exclusive
-def test_ctrl_c_stops_a_sweep_keeps_its_runs_and_a_resume_gives_the_same_results(tmp_path: Path) -> None:
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_a_stop_signal_ends_a_sweep_keeps_its_runs_and_a_resume_gives_the_same_results(
+    tmp_path: Path, stop: signal.Signals
+) -> None:
     n_seeds = 4
     specs = grid(CONFIGS, list(range(n_seeds)))
     reference = tmp_path / "reference"
@@ -298,15 +301,16 @@ def test_ctrl_c_stops_a_sweep_keeps_its_runs_and_a_resume_gives_the_same_results
         assert len(workers) == 2
         before = _run_files(out)
         start = time.monotonic()
-        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: every process of the group gets it
+        # SIGINT to the group is what a terminal's Ctrl-C does; SIGTERM to the group, what `kill -- -PGID` does.
+        os.killpg(proc.pid, stop)
         try:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            pytest.fail("the sweep was still running 10 s after SIGINT")
+            pytest.fail(f"the sweep was still running 10 s after {stop.name}")
         stopped = time.monotonic() - start
         elapsed, left = _gone_within(proc.pid, 5.0)
-        print(f"\nSIGINT: main exited after {stopped:.2f} s, no process left after {stopped + elapsed:.2f} s")
-        assert not left, f"alive {stopped + elapsed:.1f} s after SIGINT: {left}"
+        print(f"\n{stop.name}: main exited after {stopped:.2f} s, no process left after {stopped + elapsed:.2f} s")
+        assert not left, f"alive {stopped + elapsed:.1f} s after {stop.name}: {left}"
         assert proc.returncode == 130
         assert stopped < 3, f"took {stopped:.1f} s to stop: it waited for the running runs"
         stderr = proc.stderr.read().decode() if proc.stderr else ""

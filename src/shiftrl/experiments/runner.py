@@ -8,8 +8,8 @@ iterations``). :func:`run_sweep` executes a list of :class:`RunSpec` and keeps e
     OUT/runs/<run_id>.json   one finished run (written atomically when it finishes): record + its config/seed
     OUT/runs/<run_id>.<name> files the run handed back (``artifacts``, e.g. ``policy.pt``), written just before
     OUT/errors/<run_id>.txt  traceback of a failed run (removed once the run succeeds)
-    OUT/results.json         every finished record, in spec order (byte-identical for identical specs); a sweep stopped
-                             by Ctrl-C leaves the ones finished so far
+    OUT/results.json         every finished record, in spec order (byte-identical for identical specs); a stopped
+                             sweep leaves the ones finished so far
     OUT/timings.json         wall seconds per run — kept out of the records so those stay byte-identical
 
 Resume: re-running skips every run whose file is valid for its spec. A file that is not valid JSON, is not
@@ -30,7 +30,8 @@ byte-identical records.
 
 Stopping: Ctrl-C (SIGINT, to this process or its whole process group) stops a ``local`` sweep at once — queued runs
 are cancelled, running ones are ended and lost, finished ones are on disk — and KeyboardInterrupt propagates;
-pool workers ignore SIGINT and leave that to this process. If this process dies without a word (SIGKILL, the OOM
+pool workers ignore SIGINT and leave that to this process. SIGTERM does the same when :func:`run_sweep` runs in
+the main thread (a worker it reaches simply ends). If this process dies without a word (SIGKILL, the OOM
 killer), its pool workers and fork server end with it (:mod:`shiftrl._lifeline`), and the resource tracker then
 exits on its own: nothing of the sweep is left running.
 
@@ -625,7 +626,7 @@ def run_sweep(
     runs_dir.mkdir(parents=True, exist_ok=True)
 
     sweep_start = time.perf_counter()
-    with _sweep_lock(out):
+    with _sweep_lock(out), _sigterm_as_ctrl_c():
         # Temp files left by a process killed mid-write are never valid run files.
         for stale in runs_dir.glob(".*.tmp"):
             stale.unlink(missing_ok=True)
@@ -686,7 +687,7 @@ def run_sweep(
                     else:
                         _run_ray(run_fn, pending, workers, address, display, finish)
             finally:
-                # Also when stopped by Ctrl-C: the summaries then hold the runs finished so far, and a
+                # Also when stopped (Ctrl-C, SIGTERM): the summaries then hold the runs finished so far, and a
                 # resume rewrites them whole.
                 records = [payloads[rid]["record"] for rid in run_ids if rid in payloads]
                 atomic_write_text(out / "results.json", _dumps(records))
@@ -814,16 +815,35 @@ def _run_local(
 
 @contextlib.contextmanager
 def _sigint_ignored() -> Iterator[None]:
-    """A second Ctrl-C must not interrupt the clean-up the first one started (main thread only: signals are
-    handled there, and only there can the handler be changed)."""
+    """A second Ctrl-C or SIGTERM must not interrupt the clean-up the first one started (main thread only:
+    signals are handled there, and only there can the handler be changed)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _sigterm_as_ctrl_c() -> Iterator[None]:
+    """SIGTERM (``kill``, ``timeout``, a batch scheduler's stop) stops a sweep as Ctrl-C does: KeyboardInterrupt
+    in this process, so that the running runs are ended and the summaries written. Main thread only, as above."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _stop_now(pool: ProcessPoolExecutor) -> None:
