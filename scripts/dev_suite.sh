@@ -7,15 +7,17 @@
 #   scripts/dev_suite.sh OUT                      # every task, in the order below
 #   scripts/dev_suite.sh OUT gridworld_maze acrobot
 #   WORKERS=1 scripts/dev_suite.sh OUT highway_quick
+#   METHODS=ours-auto,darc scripts/dev_suite.sh OUT walker2d_footjnt_medium   # some methods only
 #
 # The classic-control tasks read source data that `shiftrl source-data` makes into DATA (default OUT/data; built
 # once, seed 0). A run's id includes that file's path: the committed records were made with DATA=/work/runs/data.
 # Nothing here chooses anything: the rule is applied afterwards to the committed records
-# (`shiftrl report docs/runs/recommended...`).
+# (`shiftrl report docs/runs/dev_suite_contradicted_choice`). There `source`, `target` and `bc`, which read no
+# target share, keep their records from sweeps made at the share before today's (a choice task's `only`).
 set -euo pipefail
 
 if [[ $# -lt 1 || $1 == -h || $1 == --help ]]; then
-    sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'
     exit 2
 fi
 OUT=$1
@@ -23,7 +25,7 @@ shift
 SHIFTRL=${SHIFTRL:-shiftrl}
 WORKERS=${WORKERS:-2}
 DATA=${DATA:-$OUT/data}
-METHODS=source,target,darc,darc-filtered,h2o,bc,ours,ours-auto,ours-evidence
+METHODS=${METHODS:-source,target,darc,darc-filtered,h2o,bc,ours,ours-auto,ours-evidence}
 COMMON=(--methods "$METHODS" --seeds 0,1,2,3,4 --workers "$WORKERS" -q)
 ALL=(gridworld_paper gridworld_maze gridworld_detour gridworld_disjoint gridworld_comb
     mountaincar acrobot

@@ -21,9 +21,10 @@ def _fake_shiftrl(tmp_path: Path) -> Path:
     return fake
 
 
-def _run(tmp_path: Path, *args: str) -> tuple[subprocess.CompletedProcess[str], list[str]]:
+def _run(tmp_path: Path, *args: str, **extra: str) -> tuple[subprocess.CompletedProcess[str], list[str]]:
     log = tmp_path / "calls.log"
-    env = {**os.environ, "SHIFTRL": str(_fake_shiftrl(tmp_path)), "LOG": str(log)}
+    env = {k: v for k, v in os.environ.items() if k not in ("METHODS", "WORKERS", "DATA")}
+    env.update(SHIFTRL=str(_fake_shiftrl(tmp_path)), LOG=str(log), **extra)
     done = subprocess.run(["bash", str(SCRIPT), *args], capture_output=True, text=True, env=env)
     return done, log.read_text(encoding="utf-8").splitlines() if log.exists() else []
 
@@ -49,3 +50,13 @@ def test_an_unknown_task_is_refused_before_any_run(tmp_path: Path) -> None:
     assert done.returncode == 2 and calls == []
     assert done.stderr.startswith("dev_suite.sh: unknown task 'walker2d' (expected one of: gridworld_paper ")
     assert _run(tmp_path, "--help")[0].returncode == 2
+
+
+def test_methods_names_the_methods_of_every_sweep(tmp_path: Path) -> None:
+    done, calls = _run(tmp_path, str(tmp_path / "out"), "walker2d_footjnt_medium", METHODS="ours-auto,darc")
+    assert done.returncode == 0, done.stderr
+    assert calls == [
+        "mujoco --task walker2d-kinematic-footjnt-medium --preset quick --methods ours-auto,darc --seeds 0,1,2,3,4 "
+        f"--workers 2 -q --out {tmp_path}/out/walker2d_footjnt_medium"
+    ]
+    assert "METHODS=" in _run(tmp_path, "--help")[0].stdout
