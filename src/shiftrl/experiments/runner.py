@@ -800,7 +800,7 @@ def _run_local(
         # Ctrl-C, a dead worker or a failing callback: what still runs would be lost anyway, so end it now
         # instead of waiting (the executor's own shutdown waits for every running and queued run).
         if pool is not None:
-            with _sigint_ignored():
+            with _stop_signals_ignored():
                 _stop_now(pool)
         raise
     finally:
@@ -814,7 +814,7 @@ def _run_local(
 
 
 @contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
+def _stop_signals_ignored() -> Iterator[None]:
     """A second Ctrl-C or SIGTERM must not interrupt the clean-up the first one started (main thread only:
     signals are handled there, and only there can the handler be changed)."""
     if threading.current_thread() is not threading.main_thread():
