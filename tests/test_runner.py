@@ -259,6 +259,29 @@ def test_run_files_say_when_and_with_which_code_and_a_resume_counts_other_code(
     assert f"runs already finished in {tmp_path}\n" in stream.getvalue()
 
 
+def test_run_files_name_the_code_read_when_the_sweep_started(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A commit made while a sweep runs (here: each read of HEAD gives a new one) is not what its runs ran."""
+    from shiftrl import __version__
+    from shiftrl.experiments import runner
+
+    reads: list[str] = []
+    seen_by_runs: list[int] = []
+
+    def head() -> dict[str, str]:
+        reads.append(f"{len(reads):040d}")
+        return {"shiftrl": __version__, "commit": reads[-1]}
+
+    def run(config: FixtureConfig, seed: int) -> dict[str, Any]:
+        seen_by_runs.append(len(reads))
+        return noisy_run(config, seed)
+
+    monkeypatch.setattr(runner, "code_provenance", head)
+    run_sweep(run, _specs(range(2)), tmp_path, backend="inline", stream=io.StringIO())
+    assert seen_by_runs == [1, 1, 1, 1]  # read once, before the first run
+    commits = {json.loads(p.read_text())["code"]["commit"] for p in (tmp_path / "runs").glob("*.json")}
+    assert commits == {reads[0]}
+
+
 def test_run_files_say_on_what_platform_with_every_numerical_packages_version(tmp_path: Path) -> None:
     import platform
     from importlib import metadata

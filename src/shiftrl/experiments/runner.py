@@ -342,7 +342,10 @@ def _dumps(obj: Any) -> str:
 def code_provenance() -> dict[str, str]:
     """The code this process runs: ``{"shiftrl": version, "commit": ...}``. The commit is git's ``HEAD`` of the
     checkout the package is imported from, with ``+dirty`` if files under the package differ from it, and empty
-    where there is no checkout (an installed wheel) or no git."""
+    where there is no checkout (an installed wheel) or no git.
+
+    Read once per process, and by :func:`run_sweep` before its first run, when the sweep's code has been imported:
+    a commit made while the sweep runs is not what its runs ran, and does not reach their run files."""
     from shiftrl import __version__
 
     package = Path(__file__).resolve().parents[1]
@@ -405,7 +408,9 @@ def platform_provenance() -> dict[str, str]:
     }
 
 
-def _run_file_payload(spec: RunSpec, record: dict[str, Any], seconds: float) -> dict[str, Any]:
+def _run_file_payload(
+    spec: RunSpec, record: dict[str, Any], seconds: float, code: dict[str, str], platform: dict[str, str]
+) -> dict[str, Any]:
     from shiftrl.report import RUN_FILE_FORMAT
 
     return {
@@ -417,15 +422,14 @@ def _run_file_payload(spec: RunSpec, record: dict[str, Any], seconds: float) -> 
         "record": record,
         "wall_seconds": round(seconds, 3),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "code": code_provenance(),
-        "platform": platform_provenance(),
+        "code": code,
+        "platform": platform,
     }
 
 
-def _other_code(payloads: Sequence[Mapping[str, Any]]) -> str:
-    """`` (K of them made at other code: ...)`` for reused runs whose recorded commit is not this process's; or ''
-    (also where this process's commit is unknown)."""
-    here = code_provenance()["commit"]
+def _other_code(payloads: Sequence[Mapping[str, Any]], here: str) -> str:
+    """`` (K of them made at other code: ...)`` for reused runs whose recorded commit is not ``here``, this
+    process's; or '' (also where this process's commit is unknown)."""
 
     def commit(payload: Mapping[str, Any]) -> str:
         code = payload.get("code")
@@ -626,6 +630,8 @@ def run_sweep(
     runs_dir.mkdir(parents=True, exist_ok=True)
 
     sweep_start = time.perf_counter()
+    # Before any run: the code and packages this process imported, not what HEAD says when the first run ends.
+    code, platform_info = code_provenance(), platform_provenance()
     with _sweep_lock(out), _sigterm_as_ctrl_c():
         # Temp files left by a process killed mid-write are never valid run files.
         for stale in runs_dir.glob(".*.tmp"):
@@ -663,7 +669,7 @@ def run_sweep(
                 # Artifacts first: a run file on disk always has its files beside it.
                 for name, data in result.get("files", {}).items():
                     atomic_write_bytes(runs_dir / f"{rid}.{name}", data)
-                payload = _run_file_payload(spec, result["record"], result["seconds"])
+                payload = _run_file_payload(spec, result["record"], result["seconds"], code, platform_info)
                 atomic_write_text(runs_dir / f"{rid}.json", _dumps(payload))
                 (errors_dir / f"{rid}.txt").unlink(missing_ok=True)
                 payloads[rid] = payload
@@ -676,7 +682,7 @@ def run_sweep(
 
         with _Display(len(specs), len(payloads), rich_display=use_rich, stream=stream) as display:
             if payloads:
-                reused = _other_code(list(payloads.values()))
+                reused = _other_code(list(payloads.values()), code["commit"])
                 display.message(f"resuming: {len(payloads)} of {len(specs)} runs already finished in {out}{reused}")
             try:
                 if pending:
