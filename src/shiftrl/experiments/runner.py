@@ -820,13 +820,13 @@ def _run_local(
 
 
 @contextlib.contextmanager
-def _stop_signals_ignored() -> Iterator[None]:
-    """A second Ctrl-C or SIGTERM must not interrupt the clean-up the first one started (main thread only:
-    signals are handled there, and only there can the handler be changed)."""
+def _signal_handlers(handlers: Mapping[signal.Signals, Any]) -> Iterator[None]:
+    """``handlers`` in place for the block, the previous ones restored after it. Main thread only (signals are
+    handled there, and only there can a handler be changed); elsewhere the block runs with the handlers as they are."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {sig: signal.signal(sig, handler) for sig, handler in handlers.items()}
     try:
         yield
     finally:
@@ -834,22 +834,19 @@ def _stop_signals_ignored() -> Iterator[None]:
             signal.signal(sig, handler)
 
 
+def _stop_signals_ignored() -> contextlib.AbstractContextManager[None]:
+    """A second Ctrl-C or SIGTERM must not interrupt the clean-up the first one started."""
+    return _signal_handlers({signal.SIGINT: signal.SIG_IGN, signal.SIGTERM: signal.SIG_IGN})
+
+
 def _raise_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
-@contextlib.contextmanager
-def _sigterm_as_ctrl_c() -> Iterator[None]:
+def _sigterm_as_ctrl_c() -> contextlib.AbstractContextManager[None]:
     """SIGTERM (``kill``, ``timeout``, a batch scheduler's stop) stops a sweep as Ctrl-C does: KeyboardInterrupt
-    in this process, so that the running runs are ended and the summaries written. Main thread only, as above."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    in this process, so that the running runs are ended and the summaries written."""
+    return _signal_handlers({signal.SIGTERM: _raise_interrupt})
 
 
 def _stop_now(pool: ProcessPoolExecutor) -> None:
