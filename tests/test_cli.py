@@ -326,6 +326,37 @@ def test_gridworld_smoke_sweep_resume_and_report(tmp_path: Path) -> None:
         assert result["return"]["mean"] == pytest.approx(rec["final_score"], abs=1e-9)
 
 
+def test_a_resume_with_fewer_methods_or_other_seeds_keeps_the_directorys_plan(tmp_path: Path) -> None:
+    out = tmp_path / "gw"
+    common = ("gridworld", "--preset", "smoke", "--out", str(out), "--backend", "inline", "--quiet")
+    code, _, err = invoke(*common, "--methods", "source,darc", "--seeds", "0")
+    assert code == 0, err
+    before = {p.name: p.read_bytes() for p in (out / "runs").iterdir()}
+
+    code, stdout, err = invoke(*common, "--methods", "ours", "--seeds", "0,1")
+    assert code == 0, err
+    assert "planned but not computed by this call: 2 of the 4 runs (2 of them finished)" in stdout
+    saved = json.loads((out / "config.json").read_text())
+    assert (saved["sweep"]["methods"], saved["sweep"]["seeds"]) == (["source", "darc", "ours"], [0, 1])
+    records = json.loads((out / "results.json").read_text())
+    assert [(r["method"], r["seed"]) for r in records] == [("source", 0), ("darc", 0), ("ours", 0), ("ours", 1)]
+    assert [p["run_id"] for p in saved["runs"]] == [r["run_id"] for r in records]  # no source or darc seed 1
+    assert {
+        name: data for name, data in ((p.name, p.read_bytes()) for p in (out / "runs").iterdir()) if name in before
+    } == before  # the earlier runs are kept as they were
+    table = (out / "table.md").read_text()
+    assert "| source |" in table and "| darc |" in table and "| ours |" in table
+
+    # Another resolved config is another sweep: its plan replaces this one, and stderr says where they differ.
+    code, _, err = invoke(*common, "--methods", "ours", "--seeds", "0", "--set", "transfer.awac.lam=0.5")
+    assert code == 0, err
+    assert (
+        f"{out / 'config.json'}: its plan of 4 runs is replaced by this call's: the sweep differs at "
+        "config.transfer.awac.lam" in err
+    )
+    assert [r["method"] for r in json.loads((out / "results.json").read_text())] == ["ours"]
+
+
 def test_console_script_runs_in_a_subprocess(tmp_path: Path) -> None:
     """The installed entry point, a real process pool, and an error path without a traceback."""
     out = tmp_path / "gw"

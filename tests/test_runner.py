@@ -162,6 +162,37 @@ if __name__ == "__main__":
 """
 
 
+def test_specs_not_to_compute_stay_planned_and_their_records_are_read(tmp_path: Path) -> None:
+    specs = _specs(range(2))  # ours s0, ours s1, darc s0, darc s1
+    ours = [s.run_id for s in specs if s.config.method == "ours"]
+    darc = [s.run_id for s in specs if s.config.method == "darc"]
+    stream = io.StringIO()
+    first = _sweep(tmp_path, specs, compute=ours, stream=stream)
+    assert [r["run_id"] for r in first] == ours  # darc is planned, not run
+    assert "planned but not computed by this call: 2 of the 4 runs (0 of them finished)" in stream.getvalue()
+    assert [p["run_id"] for p in json.loads((tmp_path / "config.json").read_text())["runs"]] == [
+        s.run_id for s in specs
+    ]
+    assert sorted(p.stem for p in (tmp_path / "runs").glob("*.json")) == sorted(ours)
+
+    stream = io.StringIO()
+    second = _sweep(tmp_path, specs, compute=darc, stream=stream)
+    assert [r["run_id"] for r in second] == [s.run_id for s in specs]  # the earlier runs are read, in spec order
+    assert "(2 of them finished)" in stream.getvalue() and "2 computed now" in stream.getvalue()
+    assert second == _sweep(tmp_path / "all", specs)  # the same records as one sweep of all four
+
+    (tmp_path / "runs" / f"{ours[0]}.json").write_text("{not json")
+    stream = io.StringIO()
+    with pytest.MonkeyPatch.context() as mp:
+        err = io.StringIO()
+        mp.setattr(sys, "stderr", err)
+        third = _sweep(tmp_path, specs, compute=darc, stream=stream)
+    assert f"{ours[0]}.json: " in err.getvalue() and "left out (not this call's to compute)" in err.getvalue()
+    assert [r["run_id"] for r in third] == [ours[1], *darc]  # not recomputed by a call that does not compute it
+    with pytest.raises(ValueError, match=r"compute: 1 run id\(s\) are not among the specs, e.g. 'nope'"):
+        _sweep(tmp_path, specs, compute=["nope"])
+
+
 def test_resume_after_sigkill_gives_identical_results(tmp_path: Path) -> None:
     n_seeds = 6
     specs = _specs(range(n_seeds))

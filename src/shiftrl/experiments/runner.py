@@ -13,7 +13,8 @@ iterations``). :func:`run_sweep` executes a list of :class:`RunSpec` and keeps e
     OUT/timings.json         wall seconds per run — kept out of the records so those stay byte-identical
 
 Resume: re-running skips every run whose file is valid for its spec. A file that is not valid JSON, is not
-a run file, or was written for a different config/seed is reported by name (one line) and recomputed.
+a run file, or was written for a different config/seed is reported by name (one line) and recomputed. Specs
+outside ``compute`` are planned only: read when finished, never computed (a resume of a part of a sweep).
 
 Provenance: each run file also says when the run finished (``finished``, UTC) and with which code (``code``:
 shiftrl's version and, from a git checkout, the commit, ``+dirty`` with uncommitted changes under the package)
@@ -70,7 +71,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import forkserver
@@ -594,6 +595,7 @@ def run_sweep(
     quiet: bool = False,
     on_record: Callable[[RunSpec, dict[str, Any]], None] | None = None,
     stream: IO[str] | None = None,
+    compute: Collection[str] | None = None,
 ) -> list[dict[str, Any]]:
     """Run every spec not finished yet in ``out_dir`` and return all records, in spec order.
 
@@ -610,6 +612,9 @@ def run_sweep(
         quiet: never use the rich display (plain lines only).
         on_record: called in this process as ``on_record(spec, record)`` for every newly finished run.
         stream: where progress goes (default ``sys.stdout``).
+        compute: run ids of ``specs`` this call may compute (default: all). The other specs stay in the plan
+            (``config.json``) and their finished records are read, but they are never computed here: a resume
+            that names fewer runs than the directory plans keeps the rest of its sweep.
 
     Raises:
         SweepError: if any run failed (after all others finished and were saved) or a worker died.
@@ -623,6 +628,10 @@ def run_sweep(
     if not callable(run_fn):
         raise TypeError(f"run_fn must be callable, got {type(run_fn).__name__}")
     run_ids = _check_specs(specs)
+    computable = set(run_ids) if compute is None else set(compute)
+    if not computable <= set(run_ids):
+        unknown = sorted(computable - set(run_ids))
+        raise ValueError(f"compute: {len(unknown)} run id(s) are not among the specs, e.g. {unknown[0]!r}")
     stream = sys.stdout if stream is None else stream
     out = Path(out_dir)
     runs_dir = out / "runs"
@@ -647,12 +656,15 @@ def run_sweep(
         for rid, spec in zip(run_ids, specs, strict=True):
             path = runs_dir / f"{rid}.json"
             if not path.exists():
-                pending.append(spec)
+                if rid in computable:
+                    pending.append(spec)
                 continue
             payload, reason = load_run_file(path, spec)
             if payload is None:
-                print(f"{path}: {reason}; recomputing", file=sys.stderr, flush=True)
-                pending.append(spec)
+                action = "recomputing" if rid in computable else "left out (not this call's to compute)"
+                print(f"{path}: {reason}; {action}", file=sys.stderr, flush=True)
+                if rid in computable:
+                    pending.append(spec)
             else:
                 payloads[rid] = payload
         # Dispatch the runs of one seed one after another (stable: methods keep their order within a seed): the
@@ -684,6 +696,13 @@ def run_sweep(
             if payloads:
                 reused = _other_code(list(payloads.values()), code["commit"])
                 display.message(f"resuming: {len(payloads)} of {len(specs)} runs already finished in {out}{reused}")
+            if len(computable) < len(run_ids):
+                others = [rid for rid in run_ids if rid not in computable]
+                done = sum(rid in payloads for rid in others)
+                display.message(
+                    f"planned but not computed by this call: {len(others)} of the {len(specs)} runs "
+                    f"({done} of them finished)"
+                )
             try:
                 if pending:
                     if backend == "inline":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -101,6 +102,49 @@ def _check_budget_keys(
             )
 
 
+_GRID_KEYS = ("methods", "seeds", "overrides")
+"""Sweep-config keys that may differ between calls of one sweep: the grid asked for, and how its config was typed."""
+
+
+def _planned_grid(
+    out: Path, sweep: Mapping[str, Any], methods: Sequence[str], seeds: Sequence[int]
+) -> tuple[list[str], list[int], set[str]]:
+    """``(methods, seeds, run ids)`` that ``out/config.json`` already plans for this sweep, this call's methods and
+    seeds appended (the run ids: the earlier plan's only; empty when there is none to keep).
+
+    Why: a resume that names fewer methods or seeds (say, a few seeds of one method) used to rewrite the plan to
+    them, and ``shiftrl report`` then left the directory's other finished runs out of its table. The plans are
+    merged only when the earlier sweep is this one (same experiment, preset, grid parameters and resolved
+    config, ``sweep``); otherwise this call's plan replaces it, with one line on stderr saying why.
+    """
+    mine: tuple[list[str], list[int], set[str]] = (list(methods), list(seeds), set())
+    path = out / "config.json"
+    try:
+        text = json.loads(path.read_text(encoding="utf-8"))
+        earlier, runs = text.get("sweep"), {str(r["run_id"]) for r in text.get("runs", [])}
+    except (OSError, ValueError, AttributeError, KeyError, TypeError):
+        return mine  # no plan yet, or not a readable one: the runner writes this call's
+    if not isinstance(earlier, dict):
+        return mine
+    rest = {k: v for k, v in earlier.items() if k not in _GRID_KEYS}
+    now = json.loads(json.dumps(dict(sweep)))  # as the file holds it: tuples are lists there
+    if rest != now:
+        differences, added = record_differences(rest, now)
+        where = differences[0].path if differences else (added[0] if added else "?")
+        print(
+            f"{path}: its plan of {len(runs)} runs is replaced by this call's: the sweep differs at {where.rstrip('.')}",
+            file=sys.stderr,
+            flush=True,
+        )
+        return mine
+    old_methods, old_seeds = earlier.get("methods"), earlier.get("seeds")
+    if not (isinstance(old_methods, list) and isinstance(old_seeds, list)):
+        return mine
+    planned_methods = [str(m) for m in old_methods] + [m for m in methods if m not in old_methods]
+    planned_seeds = [int(x) for x in old_seeds] + [x for x in seeds if x not in old_seeds]
+    return planned_methods, planned_seeds, runs
+
+
 def run_experiment(
     exp: Experiment,
     *,
@@ -137,10 +181,18 @@ def run_experiment(
     file_tree = load_overrides_toml(config_file) if config_file is not None else {}
     config = apply_overrides(merge(base if base is not None else exp.presets[preset], file_tree), overrides)
     _check_budget_keys(config, overrides, config_file, file_tree)
-    if expand is not None:
-        specs = expand(config, methods, seeds)
-    else:
-        specs = [RunSpec(config=config.with_method(m), seed=s) for m in methods for s in seeds]
+    same_sweep = {"experiment": exp.name, "preset": preset, **dict(sweep_extra or {}), "config": to_dict(config)}
+    planned_methods, planned_seeds, earlier_runs = _planned_grid(out, same_sweep, methods, seeds)
+
+    def grid(ms: Sequence[str], ss: Sequence[int]) -> list[RunSpec]:
+        if expand is not None:
+            return expand(config, ms, ss)
+        return [RunSpec(config=config.with_method(m), seed=s) for m in ms for s in ss]
+
+    specs, computed = grid(methods, seeds), None
+    if earlier_runs:  # this sweep's earlier runs stay planned beside this call's (in grid order), not recomputed
+        computed = {spec.run_id for spec in specs}
+        specs = [s for s in grid(planned_methods, planned_seeds) if s.run_id in computed or s.run_id in earlier_runs]
     if exp.check is not None:
         for spec in specs:
             try:
@@ -151,10 +203,10 @@ def run_experiment(
         "experiment": exp.name,
         "preset": preset,
         **dict(sweep_extra or {}),
-        "methods": list(methods),
-        "seeds": list(seeds),
+        "methods": planned_methods,
+        "seeds": planned_seeds,
         "overrides": list(overrides),
-        "config": to_dict(config),
+        "config": same_sweep["config"],
     }
     logged: set[str] = set()
 
@@ -173,6 +225,7 @@ def run_experiment(
         sweep_config=sweep_config,
         quiet=quiet,
         on_record=log_run if tensorboard is not None else None,
+        compute=computed,
     )
     if tensorboard is not None:
         for record in records:
