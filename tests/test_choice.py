@@ -132,6 +132,25 @@ def test_the_floor_and_the_collecting_methods_collisions_bound_a_candidate(tmp_p
     assert ": below floor" in text and ": collides" in text and "lower end of the CI of `ours`'s mean" in text
 
 
+def test_the_report_draws_every_task_and_lists_its_numbers_beside_the_figure(tmp_path: Path) -> None:
+    _sweep(tmp_path, "one", {"target": [(1.0, 9.0), (3.0, 11.0)], "source": [(0.0, 0.0)] * 2, "a": [(4.0, 1.0)] * 2})
+    _sweep(tmp_path, "two", {"source": [(5.0, 0.0)], "b": [(2.0, 3.0)]})
+    out = _choice(tmp_path, [{"name": "one", "sweeps": ["one"]}, {"name": "two, again", "sweeps": ["two"]}])
+    written = report(out, runs_root=tmp_path)
+    png = written["figure"].read_bytes()
+    assert written["figure"] == out / "choice.png" and png.startswith(b"\x89PNG")
+    _, low, high = mean_ci([1.0, 3.0])
+    assert (out / "choice.csv").read_text(encoding="utf-8").splitlines() == [
+        "task,metric,method,role,n,mean,ci_low,ci_high,collisions,verdict",
+        f"one,final_score,target,baseline,2,2.0,{low!r},{high!r},10.0,best",
+        "one,final_score,source,baseline,2,0.0,0.0,0.0,0.0,",
+        "one,final_score,a,candidate,2,4.0,4.0,4.0,1.0,holds",  # b has no record on task one: not drawn
+        '"two, again",final_score,source,baseline,1,5.0,,,0.0,best',  # one seed: no CI
+        '"two, again",final_score,b,candidate,1,2.0,,,3.0,below',
+    ]
+    assert report(out, runs_root=tmp_path)["figure"].read_bytes() == png  # the same records, the same bytes
+
+
 def test_a_malformed_rule_is_one_line(tmp_path: Path) -> None:
     out = _choice(tmp_path, [{"name": "one", "sweeps": ["one"]}])
     config = json.loads((out / "config.json").read_text(encoding="utf-8"))

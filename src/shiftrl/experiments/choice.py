@@ -3,7 +3,8 @@
 A *choice directory* holds no runs of its own. Its ``config.json`` names the candidates, the baselines and the
 development tasks, each task as the sweep directories (siblings of the choice directory) whose records it pools;
 the report applies the rule of docs/method.md ("The recommended method: the rule that chooses it") and writes
-``table.md``:
+``table.md``, and ``choice.png`` (one panel per task: every method's mean and CI against the bar a candidate must
+reach) with its data in ``choice.csv``:
 
 * a candidate **holds** on a task if its mean ``metric`` is at least the lower end of the 95% bootstrap CI of the
   best baseline's mean (the baseline with the highest mean);
@@ -41,6 +42,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,10 +56,12 @@ __all__ = [
     "TaskResult",
     "choose",
     "collisions_upper_bound",
+    "figure_rows",
     "load_choice",
     "load_config",
     "load_rule",
     "lower_bound",
+    "plot_choice",
     "pool_records",
     "report",
     "required_field",
@@ -390,6 +394,110 @@ def table(
     return text + f"\nRecommended by the rule: **{recommended or '—'}**.\n"
 
 
+@dataclass(frozen=True)
+class FigureRow:
+    """One method on one task, as :func:`plot_choice` draws it and ``choice.csv`` lists it."""
+
+    task: str
+    method: str
+    role: str
+    """``"baseline"``, ``"candidate"`` or ``"other"`` (the floor or a collecting method)."""
+    summary: Summary
+    verdict: str
+    """A candidate's ``holds`` or the first condition it fails; ``best`` for the best baseline; else empty."""
+
+
+def figure_rows(results: Sequence[TaskResult]) -> list[FigureRow]:
+    """Every summarised method of every task, baselines first (in the config's order), then the others, then the
+    candidates — the order of a panel from top to bottom."""
+    rows: list[FigureRow] = []
+    for r in results:
+        name = r.task.name
+        rows += [
+            FigureRow(name, m, "baseline", s, "best" if m == r.best_baseline else "") for m, s in r.baselines.items()
+        ]
+        rows += [FigureRow(name, m, "other", s, "") for m, s in r.others.items()]
+        for m, cand in r.candidates.items():
+            if cand is not None:
+                rows.append(FigureRow(name, m, "candidate", cand, "holds" if r.holds[m] else r.failed.get(m, "below")))
+    return rows
+
+
+def _bar(r: TaskResult) -> float | None:
+    """What a candidate's mean must reach on ``r``'s task: the best baseline's lower CI end (None: no baseline)."""
+    return None if r.best_baseline is None else lower_bound(r.baselines[r.best_baseline])
+
+
+def plot_choice(results: Sequence[TaskResult], candidates: Sequence[str], out_png: Path) -> Path:
+    """``choice.png``: one panel per task, each method's mean with its 95% CI on the task's own scale (the metrics
+    of different tasks do not share one), the bar a candidate must reach as a dashed line, and each candidate
+    marked by its verdict (filled: holds; open: fails, and the first condition it fails). ``choice.csv`` beside
+    it holds the same numbers. Returns the PNG path."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from shiftrl._io import atomic_write_bytes, atomic_write_text
+    from shiftrl.report import png_bytes
+
+    if not results:
+        raise ValueError("plot_choice needs at least one task")
+    rows = figure_rows(results)
+    n_cols = min(4, len(results))
+    n_rows = math.ceil(len(results) / n_cols)
+    per_panel = max(sum(row.task == r.task.name for row in rows) for r in results)
+    fig = Figure(figsize=(4.2 * n_cols, 0.9 + (0.32 * per_panel + 0.9) * n_rows), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(n_rows, n_cols, squeeze=False).ravel()
+    colour = {m: f"C{i % 10}" for i, m in enumerate(candidates)}
+    for ax, r in zip(axes, results, strict=False):
+        mine = [row for row in rows if row.task == r.task.name][::-1]  # top to bottom: baselines first
+        for y, row in enumerate(mine):
+            s = row.summary
+            cand = row.role == "candidate"
+            c = colour[row.method] if cand else "0.35"
+            if s.low is not None and s.high is not None:
+                ax.plot([s.low, s.high], [y, y], color=c, linewidth=2 if cand else 1.2, solid_capstyle="butt")
+            face = c if (not cand or row.verdict == "holds") else "white"
+            marker = "o" if cand else ("D" if row.verdict == "best" else "s")
+            ax.plot([s.mean], [y], marker=marker, markersize=6, color=c, markerfacecolor=face, linestyle="none")
+        bar = _bar(r)
+        if bar is not None:
+            ax.axvline(bar, color="0.2", linestyle="--", linewidth=0.9)
+        labels = [
+            f"{row.method}: {row.verdict}"
+            if row.role == "candidate"
+            else row.method + (" (best)" if row.verdict else "")
+            for row in mine
+        ]
+        ax.set_yticks(range(len(mine)), labels, fontsize="small")
+        ax.set_ylim(-0.7, len(mine) - 0.3)
+        ax.set_title(textwrap.fill(r.task.name, 40), fontsize="medium")
+        ax.set_xlabel(r.task.metric.replace("_", " "), fontsize="small")
+        ax.tick_params(axis="x", labelsize="small")
+        ax.grid(True, axis="x", alpha=0.3)
+    for ax in axes[len(results) :]:
+        ax.set_visible(False)
+    fig.suptitle(
+        "Mean and 95% CI per method over seeds. Dashed: the best baseline's lower CI end, which a candidate's mean "
+        "must reach; an open marker: the candidate fails the rule there (the first condition it fails)"
+    )
+    out_png = Path(out_png)
+    atomic_write_bytes(out_png, png_bytes(fig))
+
+    def num(x: float | None) -> str:
+        return "" if x is None or not math.isfinite(x) else repr(float(x))
+
+    lines = ["task,metric,method,role,n,mean,ci_low,ci_high,collisions,verdict"]
+    metric = {r.task.name: r.task.metric for r in results}
+    for row in rows:
+        s = row.summary
+        cells = [row.task, metric[row.task], row.method, row.role, str(s.n), num(s.mean), num(s.low), num(s.high)]
+        cells += [num(s.collisions), row.verdict]
+        lines.append(",".join(f'"{c}"' if "," in c or '"' in c else c for c in cells))
+    atomic_write_text(out_png.with_suffix(".csv"), "\n".join(lines) + "\n")
+    return out_png
+
+
 def report(out: Path, runs_root: Path | None = None) -> dict[str, Path]:
     """``shiftrl report`` of a choice directory: ``out/table.md``. Sweeps are looked up in ``runs_root``
     (default: ``out``'s parent, i.e. beside the choice directory under docs/runs/)."""
@@ -417,4 +525,4 @@ def report(out: Path, runs_root: Path | None = None) -> dict[str, Path]:
         "tasks. `coll.`: mean collisions (falls) while collecting, per run.\n\n"
     )
     path = atomic_write_text(out / "table.md", intro + body)
-    return {"table": path}
+    return {"table": path, "figure": plot_choice(results, candidates, out / "choice.png")}
