@@ -25,13 +25,18 @@ PYTEST_XDIST ?= -n $(PYTEST_WORKERS) --maxprocesses 8 --dist loadfile --no-loads
 
 .PHONY: setup demo test lint typecheck unit bench bench-d3rlpy bench-quality clean
 
-# torch==2.13.0 goes in first and alone: on this machine that is the CPU wheel on local disk; letting another
-# package pull an unpinned torch would download a multi-GB CUDA build. constraints.txt fixes every other version.
+# torch==2.13.0 goes in first and alone, by pip: on this machine that is the CPU wheel on local disk (uv does not
+# look there); letting another package pull an unpinned torch would download a multi-GB CUDA build. The rest goes
+# in by uv, which keeps the installed torch (it satisfies every range) and installs the same versions as pip
+# (constraints.txt fixes every one; the two venvs' `pip freeze` agree) in about half pip's time, downloads in
+# parallel. --compile-bytecode, as pip does: see PIP_FLAGS.
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install $(PIP_FLAGS) --upgrade pip
 	$(BIN)/python -m pip install $(PIP_FLAGS) torch==2.13.0
-	$(BIN)/python -m pip install $(PIP_FLAGS) -c constraints.txt -e '.[ray,mujoco,minari,video,tensorboard,dev]'
+	$(BIN)/python -m pip install $(PIP_FLAGS) -c constraints.txt uv
+	$(BIN)/uv pip install --quiet --python $(BIN)/python --compile-bytecode -c constraints.txt \
+		-e '.[ray,mujoco,minari,video,tensorboard,dev]'
 	@touch $(STAMP)
 
 setup: $(STAMP)
