@@ -357,6 +357,14 @@ def test_a_resume_with_fewer_methods_or_other_seeds_keeps_the_directorys_plan(tm
     assert [r["method"] for r in json.loads((out / "results.json").read_text())] == ["ours"]
 
 
+@pytest.mark.parametrize("verb", ["gridworld", "highway", "mujoco", "transfer"])
+def test_every_run_verbs_help_says_how_a_rerun_resumes(verb: str) -> None:
+    code, out, _ = invoke(verb, "--help")
+    assert code == 0
+    flat = " ".join(re.sub(r"[│╭╮╰╯─]", " ", out).split())  # rich wraps the help text in a box
+    assert "Rerunning into it resumes" in flat and "add their runs to its plan (config.json)" in flat
+
+
 def test_console_script_runs_in_a_subprocess(tmp_path: Path) -> None:
     """The installed entry point, a real process pool, and an error path without a traceback."""
     out = tmp_path / "gw"

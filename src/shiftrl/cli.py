@@ -193,6 +193,12 @@ ImportOpt = Annotated[
 ]
 
 
+_OUT_HELP = (
+    "Output directory. Rerunning into it resumes: finished runs are kept and skipped, and other --methods or --seeds "
+    "add their runs to its plan (config.json); another resolved config (a --set, another preset) replaces the plan."
+)
+
+
 @app.command()
 def gridworld(
     layouts: Annotated[str, typer.Option(help="Built-in layout pair: paper, detour, disjoint, maze, comb.")] = "paper",
@@ -201,7 +207,7 @@ def gridworld(
     methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0,1,2,3,4",
     preset: GridPresetOpt = "paper",
-    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/gridworld"),
+    out: Annotated[Path, typer.Option(help=_OUT_HELP)] = Path("results/gridworld"),
     backend: BackendOpt = "local",
     address: AddressOpt = None,
     workers: WorkersOpt = None,
@@ -236,7 +242,7 @@ def highway(
     methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0,1,2,3,4",
     preset: PresetOpt = "quick",
-    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/highway"),
+    out: Annotated[Path, typer.Option(help=_OUT_HELP)] = Path("results/highway"),
     backend: BackendOpt = "local",
     address: AddressOpt = None,
     workers: WorkersOpt = None,
@@ -322,7 +328,7 @@ def mujoco(
     preset: Annotated[
         str, typer.Option(help="Budget preset: paper (the benchmark), quick (development, minutes a run), smoke.")
     ] = "quick",
-    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/mujoco"),
+    out: Annotated[Path, typer.Option(help=_OUT_HELP)] = Path("results/mujoco"),
     dataset: Annotated[
         str | None, typer.Option(help="Source dataset: medium (default) or medium-replay (D4RL's names).")
     ] = None,
@@ -409,7 +415,7 @@ def transfer(
     preset: Annotated[
         str, typer.Option(help="Budget preset: default (TransferConfig's defaults), quick, smoke.")
     ] = "default",
-    out: Annotated[Path, typer.Option(help="Output directory.")] = Path("results/transfer"),
+    out: Annotated[Path, typer.Option(help=_OUT_HELP)] = Path("results/transfer"),
     env_kwargs: EnvKwargsOpt = None,
     import_: ImportOpt = None,
     backend: BackendOpt = "local",
