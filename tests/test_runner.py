@@ -423,6 +423,28 @@ def test_plain_progress_lines(tmp_path: Path) -> None:
     assert "final_score=" in lines[0]
 
 
+def test_plain_lines_say_the_time_left_at_the_rate_so_far(monkeypatch: pytest.MonkeyPatch) -> None:
+    from shiftrl.experiments import runner
+
+    # The display's start, then one reading per finished run; a second display starts at 0 again.
+    clock = iter([0.0, 3600.0, 3700.0, 3720.0, 3725.0, 0.0, 10.0])
+    monkeypatch.setattr(time, "perf_counter", lambda: next(clock))  # the module the runner reads it from
+    stream = io.StringIO()
+    display = runner._Display(10, 2, rich_display=False, stream=stream, to_compute=4)
+    ok = {"ok": True, "seconds": 1.0, "record": {}}
+    for i in range(4):
+        display.run_done(f"r{i}", ok)
+    short = runner._Display(2, 0, rich_display=False, stream=stream)  # to_compute: all but the resumed
+    short.run_done("s0", ok)
+    assert stream.getvalue().splitlines() == [
+        "[3/10] r0 done in 1.0s, about 3 h 0 min left",  # 3,600 s a run, 3 to go; the 2 resumed count for nothing
+        "[4/10] r1 done in 1.0s, about 1 h 2 min left",  # 3,700 s for 2, 2 to go: 3,700 s
+        "[5/10] r2 done in 1.0s, about 21 min left",  # 3,720 s for 3, 1 to go: 1,240 s
+        "[6/10] r3 done in 1.0s",
+        "[1/2] s0 done in 1.0s, under a minute left",
+    ]
+
+
 def test_rich_progress_with_iterations(tmp_path: Path) -> None:
     stream = io.StringIO()
     records = _sweep(tmp_path, progress=True, stream=stream)

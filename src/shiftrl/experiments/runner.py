@@ -461,10 +461,16 @@ def load_run_file(path: Path, spec: RunSpec | None = None) -> tuple[dict[str, An
 class _Display:
     """Rich progress over runs (and iterations within runs) for a terminal; plain lines otherwise."""
 
-    def __init__(self, total: int, resumed: int, *, rich_display: bool, stream: IO[str]) -> None:
+    def __init__(
+        self, total: int, resumed: int, *, rich_display: bool, stream: IO[str], to_compute: int | None = None
+    ) -> None:
         self.total = total
         self.finished = resumed
         self.stream = stream
+        # For the plain lines' time left: runs this call computes, how many are done, and since when.
+        self._to_compute = total - resumed if to_compute is None else to_compute
+        self._computed = 0
+        self._start = time.perf_counter()
         self._progress: Any = None
         self._overall: Any = None
         self._rows: dict[str, Any] = {}
@@ -490,7 +496,8 @@ class _Display:
                 TimeRemainingColumn(),
                 console=Console(file=stream),
             )
-            self._overall = self._progress.add_task("runs", total=total, completed=resumed)
+            # Runs planned but not this call's to compute never finish here: the bar ends at what this call can do.
+            self._overall = self._progress.add_task("runs", total=resumed + self._to_compute, completed=resumed)
 
     def __enter__(self) -> _Display:
         if self._progress is not None:
@@ -521,8 +528,22 @@ class _Display:
                 self._rows[run_id] = row
             self._progress.update(row, completed=done, total=total or None)
 
+    def time_left(self) -> str:
+        """``", about 2 h 5 min left"`` at the rate this call's runs have finished so far (wall time, so it counts
+        the workers); empty before the first or after the last."""
+        left = self._to_compute - self._computed
+        if self._computed == 0 or left <= 0:
+            return ""
+        seconds = (time.perf_counter() - self._start) / self._computed * left
+        minutes = round(seconds / 60)
+        if minutes < 1:
+            return ", under a minute left"
+        hours, minutes = divmod(minutes, 60)
+        return f", about {hours} h {minutes} min left" if hours else f", about {minutes} min left"
+
     def run_done(self, run_id: str, result: Mapping[str, Any]) -> None:
         self.finished += 1
+        self._computed += 1
         with self._lock:
             row = self._rows.pop(run_id, None)
             if self._progress is not None:
@@ -532,7 +553,7 @@ class _Display:
         if result["ok"]:
             score = result["record"].get("final_score")
             extra = f" final_score={score:.4g}" if isinstance(score, (int, float)) else ""
-            text = f"[{self.finished}/{self.total}] {run_id} done in {result['seconds']:.1f}s{extra}"
+            text = f"[{self.finished}/{self.total}] {run_id} done in {result['seconds']:.1f}s{extra}{self.time_left()}"
         else:
             text = f"[{self.finished}/{self.total}] {run_id} FAILED: {result['error']}"
         if self._progress is None or not result["ok"]:
@@ -692,7 +713,9 @@ def run_sweep(
             if result["ok"] and on_record is not None:
                 on_record(spec, result["record"])
 
-        with _Display(len(specs), len(payloads), rich_display=use_rich, stream=stream) as display:
+        with _Display(
+            len(specs), len(payloads), rich_display=use_rich, stream=stream, to_compute=len(pending)
+        ) as display:
             if payloads:
                 reused = _other_code(list(payloads.values()), code["commit"])
                 display.message(f"resuming: {len(payloads)} of {len(specs)} runs already finished in {out}{reused}")
