@@ -51,6 +51,7 @@ from typing import Any
 __all__ = [
     "ChoiceConfig",
     "ChoiceTask",
+    "FigureRow",
     "Rule",
     "Summary",
     "TaskResult",
