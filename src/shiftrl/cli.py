@@ -193,10 +193,14 @@ ImportOpt = Annotated[
 ]
 
 
-_OUT_HELP = (
-    "Output directory. Rerunning into it resumes: finished runs are kept and skipped, and other --methods or --seeds "
-    "add their runs to its plan (config.json); another resolved config (a --set, another preset) replaces the plan."
-)
+OutOpt = Annotated[
+    Path,
+    typer.Option(
+        help="Output directory. Rerunning into it resumes: finished runs are kept and skipped, and other --methods or "
+        "--seeds add their runs to its plan (config.json); another resolved config (a --set, another preset) "
+        "replaces the plan."
+    ),
+]
 
 
 @app.command()
@@ -207,7 +211,7 @@ def gridworld(
     methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0,1,2,3,4",
     preset: GridPresetOpt = "paper",
-    out: Annotated[Path, typer.Option(help=_OUT_HELP)] = Path("results/gridworld"),
+    out: OutOpt = Path("results/gridworld"),
     backend: BackendOpt = "local",
     address: AddressOpt = None,
     workers: WorkersOpt = None,
@@ -242,7 +246,7 @@ def highway(
     methods: MethodsOpt = DEFAULT_METHODS,
     seeds: SeedsOpt = "0,1,2,3,4",
     preset: PresetOpt = "quick",
-    out: Annotated[Path, typer.Option(help=_OUT_HELP)] = Path("results/highway"),
+    out: OutOpt = Path("results/highway"),
     backend: BackendOpt = "local",
     address: AddressOpt = None,
     workers: WorkersOpt = None,
@@ -328,7 +332,7 @@ def mujoco(
     preset: Annotated[
         str, typer.Option(help="Budget preset: paper (the benchmark), quick (development, minutes a run), smoke.")
     ] = "quick",
-    out: Annotated[Path, typer.Option(help=_OUT_HELP)] = Path("results/mujoco"),
+    out: OutOpt = Path("results/mujoco"),
     dataset: Annotated[
         str | None, typer.Option(help="Source dataset: medium (default) or medium-replay (D4RL's names).")
     ] = None,
@@ -415,7 +419,7 @@ def transfer(
     preset: Annotated[
         str, typer.Option(help="Budget preset: default (TransferConfig's defaults), quick, smoke.")
     ] = "default",
-    out: Annotated[Path, typer.Option(help=_OUT_HELP)] = Path("results/transfer"),
+    out: OutOpt = Path("results/transfer"),
     env_kwargs: EnvKwargsOpt = None,
     import_: ImportOpt = None,
     backend: BackendOpt = "local",

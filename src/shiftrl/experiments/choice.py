@@ -40,6 +40,8 @@ value of it.
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import math
 import textwrap
@@ -408,25 +410,23 @@ class FigureRow:
     """A candidate's ``holds`` or the first condition it fails; ``best`` for the best baseline; else empty."""
 
 
-def figure_rows(results: Sequence[TaskResult]) -> list[FigureRow]:
-    """Every summarised method of every task, baselines first (in the config's order), then the others, then the
-    candidates — the order of a panel from top to bottom."""
-    rows: list[FigureRow] = []
-    for r in results:
-        name = r.task.name
-        rows += [
-            FigureRow(name, m, "baseline", s, "best" if m == r.best_baseline else "") for m, s in r.baselines.items()
-        ]
-        rows += [FigureRow(name, m, "other", s, "") for m, s in r.others.items()]
-        for m, cand in r.candidates.items():
-            if cand is not None:
-                rows.append(FigureRow(name, m, "candidate", cand, "holds" if r.holds[m] else r.failed.get(m, "below")))
+def _task_rows(r: TaskResult) -> list[FigureRow]:
+    """One task's rows: baselines (in the config's order), then the others, then the candidates with a record."""
+    name = r.task.name
+    rows = [FigureRow(name, m, "baseline", s, "best" if m == r.best_baseline else "") for m, s in r.baselines.items()]
+    rows += [FigureRow(name, m, "other", s, "") for m, s in r.others.items()]
+    rows += [
+        FigureRow(name, m, "candidate", s, "holds" if r.holds[m] else r.failed.get(m, "below"))
+        for m, s in r.candidates.items()
+        if s is not None
+    ]
     return rows
 
 
-def _bar(r: TaskResult) -> float | None:
-    """What a candidate's mean must reach on ``r``'s task: the best baseline's lower CI end (None: no baseline)."""
-    return None if r.best_baseline is None else lower_bound(r.baselines[r.best_baseline])
+def figure_rows(results: Sequence[TaskResult]) -> list[FigureRow]:
+    """Every summarised method of every task, each task's baselines first (in the config's order), then the
+    others, then the candidates — the order of a panel from top to bottom."""
+    return [row for r in results for row in _task_rows(r)]
 
 
 def plot_choice(results: Sequence[TaskResult], candidates: Sequence[str], out_png: Path) -> Path:
@@ -438,20 +438,20 @@ def plot_choice(results: Sequence[TaskResult], candidates: Sequence[str], out_pn
     from matplotlib.figure import Figure
 
     from shiftrl._io import atomic_write_bytes, atomic_write_text
-    from shiftrl.report import png_bytes
+    from shiftrl.report import _csv_value, png_bytes
 
     if not results:
         raise ValueError("plot_choice needs at least one task")
-    rows = figure_rows(results)
+    panels = [_task_rows(r) for r in results]
     n_cols = min(4, len(results))
     n_rows = math.ceil(len(results) / n_cols)
-    per_panel = max(sum(row.task == r.task.name for row in rows) for r in results)
+    per_panel = max(len(rows) for rows in panels)
     fig = Figure(figsize=(4.2 * n_cols, 0.9 + (0.32 * per_panel + 0.9) * n_rows), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(n_rows, n_cols, squeeze=False).ravel()
     colour = {m: f"C{i % 10}" for i, m in enumerate(candidates)}
-    for ax, r in zip(axes, results, strict=False):
-        mine = [row for row in rows if row.task == r.task.name][::-1]  # top to bottom: baselines first
+    for ax, r, rows in zip(axes, results, panels, strict=False):
+        mine = rows[::-1]  # y grows upwards: the first row on top
         for y, row in enumerate(mine):
             s = row.summary
             cand = row.role == "candidate"
@@ -461,9 +461,8 @@ def plot_choice(results: Sequence[TaskResult], candidates: Sequence[str], out_pn
             face = c if (not cand or row.verdict == "holds") else "white"
             marker = "o" if cand else ("D" if row.verdict == "best" else "s")
             ax.plot([s.mean], [y], marker=marker, markersize=6, color=c, markerfacecolor=face, linestyle="none")
-        bar = _bar(r)
-        if bar is not None:
-            ax.axvline(bar, color="0.2", linestyle="--", linewidth=0.9)
+        if r.best_baseline is not None:  # the bar a candidate's mean must reach: the best baseline's lower CI end
+            ax.axvline(lower_bound(r.baselines[r.best_baseline]), color="0.2", linestyle="--", linewidth=0.9)
         labels = [
             f"{row.method}: {row.verdict}"
             if row.role == "candidate"
@@ -486,16 +485,29 @@ def plot_choice(results: Sequence[TaskResult], candidates: Sequence[str], out_pn
     atomic_write_bytes(out_png, png_bytes(fig))
 
     def num(x: float | None) -> str:
-        return "" if x is None or not math.isfinite(x) else repr(float(x))
+        return "" if x is None else _csv_value(x)
 
-    lines = ["task,metric,method,role,n,mean,ci_low,ci_high,collisions,verdict"]
-    metric = {r.task.name: r.task.metric for r in results}
-    for row in rows:
-        s = row.summary
-        cells = [row.task, metric[row.task], row.method, row.role, str(s.n), num(s.mean), num(s.low), num(s.high)]
-        cells += [num(s.collisions), row.verdict]
-        lines.append(",".join(f'"{c}"' if "," in c or '"' in c else c for c in cells))
-    atomic_write_text(out_png.with_suffix(".csv"), "\n".join(lines) + "\n")
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["task", "metric", "method", "role", "n", "mean", "ci_low", "ci_high", "collisions", "verdict"])
+    for r, rows in zip(results, panels, strict=True):
+        for row in rows:
+            s = row.summary
+            writer.writerow(
+                [
+                    row.task,
+                    r.task.metric,
+                    row.method,
+                    row.role,
+                    s.n,
+                    num(s.mean),
+                    num(s.low),
+                    num(s.high),
+                    num(s.collisions),
+                    row.verdict,
+                ]
+            )
+    atomic_write_text(out_png.with_suffix(".csv"), buffer.getvalue())
     return out_png
 
 
