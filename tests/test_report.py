@@ -20,6 +20,7 @@ from shiftrl.experiments.runner import grid, run_sweep
 from shiftrl.report import (
     CurveFigure,
     build_report,
+    csv_value,
     curve_points,
     load_records,
     mean_ci,
@@ -300,3 +301,12 @@ def test_build_report_of_a_sweep_shows_the_stability_column(tmp_path: Path) -> N
         assert row["mean"] > 0
         line = next(x for x in lines if x.startswith(f"| {row['method']} | 3 |"))
         assert line.endswith(f" | {format_ci(row['mean'], row['ci_low'], row['ci_high'])} |")
+
+
+@given(st.floats(allow_nan=True, allow_infinity=True))
+def test_csv_value_reads_back_exactly_and_leaves_non_finite_empty(v: float) -> None:
+    cell = csv_value(v)
+    if math.isfinite(v):
+        assert float(cell) == v and math.copysign(1.0, float(cell)) == math.copysign(1.0, v)
+    else:
+        assert cell == ""

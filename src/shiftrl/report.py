@@ -36,6 +36,7 @@ __all__ = [
     "RUN_FILE_FORMAT",
     "CurveFigure",
     "build_report",
+    "csv_value",
     "curve_points",
     "format_ci",
     "format_numbers",
@@ -399,7 +400,8 @@ def png_bytes(fig: Any) -> bytes:
     return buffer.getvalue()
 
 
-def _csv_value(v: float) -> str:
+def csv_value(v: float) -> str:
+    """One CSV cell of a figure's numbers: ``repr`` of the float, so it reads back exactly; empty where not finite."""
     return "" if not math.isfinite(v) else repr(float(v))
 
 
@@ -467,15 +469,15 @@ def plot_curves(
                 [
                     p["method"],
                     y,
-                    _csv_value(p["x"]),
+                    csv_value(p["x"]),
                     p["n"],
-                    _csv_value(p["mean"]),
-                    _csv_value(p["ci_low"]),
-                    _csv_value(p["ci_high"]),
+                    csv_value(p["mean"]),
+                    csv_value(p["ci_low"]),
+                    csv_value(p["ci_high"]),
                 ]
             )
         for label, value in (reference_lines or {}).get(y, {}).items():
-            writer.writerow([label, y, "", "", _csv_value(value), "", ""])
+            writer.writerow([label, y, "", "", csv_value(value), "", ""])
     atomic_write_text(out_png.with_suffix(".csv"), buffer.getvalue())
     return out_png
 

@@ -438,7 +438,7 @@ def plot_choice(results: Sequence[TaskResult], candidates: Sequence[str], out_pn
     from matplotlib.figure import Figure
 
     from shiftrl._io import atomic_write_bytes, atomic_write_text
-    from shiftrl.report import _csv_value, png_bytes
+    from shiftrl.report import csv_value, png_bytes
 
     if not results:
         raise ValueError("plot_choice needs at least one task")
@@ -485,7 +485,7 @@ def plot_choice(results: Sequence[TaskResult], candidates: Sequence[str], out_pn
     atomic_write_bytes(out_png, png_bytes(fig))
 
     def num(x: float | None) -> str:
-        return "" if x is None else _csv_value(x)
+        return "" if x is None else csv_value(x)
 
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
