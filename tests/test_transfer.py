@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from shiftrl.config import apply_overrides
-from shiftrl.correction import Bounded, Eq14, SourceCorrector, _TargetSupport
+from shiftrl.correction import Bounded, Eq14, RobustEvidence, SourceCorrector, _TargetSupport
 from shiftrl.correction_maths import CorrectionConfig, top_fraction_mask
 from shiftrl.data import TransitionDataset
 from shiftrl.envs.gridworld import GridWorld
@@ -22,6 +22,7 @@ from shiftrl.transfer import (
     SUPPORT,
     Collector,
     DataUse,
+    GraphCollector,
     MethodSpec,
     TransferConfig,
     compose_training_data,
@@ -74,6 +75,9 @@ def test_relabel_source_adds_delta_r() -> None:
         # the target holds (s0, a0) and (s1, a1), not (s2, a2): the third source row keeps its reward
         ("ours-supported-dr", 5, [1.0, 0.0, 1.0, 5.0, 5.0]),
         ("darc-supported-dr", 5, [1.0, 0.0, 1.0, 5.0, 5.0]),
+        # Δr = 0, −1, −2 less its median −1; the target's rows keep theirs
+        ("ours-centred", 5, [2.0, 1.0, 0.0, 5.0, 5.0]),
+        ("ours-coverage", 5, [1.0, 0.0, -1.0, 5.0, 5.0]),
     ],
 )
 def test_training_data_per_method(method: str, n: int, rewards: list[float]) -> None:
@@ -598,6 +602,20 @@ def test_eq14_median_centred_adds_delta_less_its_median() -> None:
     assert data.rewards.tolist() == [2.0, 1.0, 0.0, 2.0, 1.0, 0.0] and info == {"relabel_delta_median": -1.0}
     with pytest.raises(ValueError, match="centre: unknown choice 'mean'"):
         Eq14(centre="mean")  # type: ignore[arg-type]
+
+
+def test_the_ablations_of_ours_evidence_take_one_of_its_parts_each() -> None:
+    ours, evidence = METHODS["ours"], METHODS["ours-evidence"]
+    centred, coverage = METHODS["ours-centred"], METHODS["ours-coverage"]
+    assert isinstance(evidence.correction, RobustEvidence)
+    assert centred.correction == evidence.correction.overlapping == Eq14(centre="median")
+    assert centred.collector == ours.collector and coverage.correction == ours.correction == Eq14()
+    assert isinstance(coverage.collector, GraphCollector) and isinstance(evidence.collector, GraphCollector)
+    assert dict(coverage.collector.overrides)["policy_support_when"] == "coverage"
+    # ours-evidence's graph is the same but for the action φ, which only Box actions read
+    assert {k: v for k, v in evidence.collector.overrides if not k.startswith("action_")} == dict(
+        coverage.collector.overrides
+    )
 
 
 def test_ours_evidence_keeps_its_choice_while_the_accuracy_oscillates_within_its_noise() -> None:

@@ -285,6 +285,10 @@ METHODS: dict[str, MethodSpec] = {
     # correction, switching only on decisive evidence (RobustEvidence); the graph acts with probability
     # c + (1 − c)·s from its greedy pair's Good–Turing coverage c, with no global switch (GraphConfig.policy_support_when = "coverage").
     "ours-evidence": _ours(RobustEvidence(), **_COVERAGE_GRAPH, **_CONTINUOUS_ACTIONS),
+    # ours with one of ours-evidence's parts each, to tell which part changes a result: its median-centred eq. 14,
+    # or its graph that acts by its p̂'s coverage.
+    "ours-centred": _ours(Eq14(centre="median")),
+    "ours-coverage": _ours(**_COVERAGE_GRAPH),
     # Eq. 14's Δr only where the target data hold (φ(s), a) (docs/method.md, "Δr only where the target identifies
     # it"); darc-supported-dr is the same change to the baseline, so that the two can be compared fairly.
     "ours-supported-dr": _ours(Eq14(support="target-pairs")),
@@ -337,6 +341,7 @@ def _here(section: str) -> str:
 
 _SAFETY, _BOUNDS, _THIN = _here("Safe collection"), _here("Bounded uses"), _here("Deferring thin greedy choices")
 _WHERE = _here("Δr only where the target data identify it")
+_ROBUST = _here("A robust choice of the correction")
 
 METHOD_INFO: dict[str, MethodInfo] = {
     "source": MethodInfo(_PAPER, "the learner on source data, raw rewards; collects nothing", "paper §5, baseline"),
@@ -380,8 +385,12 @@ METHOD_INFO: dict[str, MethodInfo] = {
     "ours-evidence": MethodInfo(
         _EVIDENCE,
         "ours-auto, robust: sticky choice, median-centred eq. 14, graph acts by its p̂'s coverage",
-        _here("A robust choice of the correction"),
+        _ROBUST,
     ),
+    "ours-centred": MethodInfo(
+        _EVIDENCE, "ours with eq. 14 less its median over the source (ours-evidence's)", _ROBUST
+    ),
+    "ours-coverage": MethodInfo(_EVIDENCE, "ours whose graph acts by its p̂'s coverage (ours-evidence's)", _ROBUST),
     "ours-supported-dr": MethodInfo(_GATED, "ours adding Δr only where the target data hold (φ(s), a)", _WHERE),
     "darc-supported-dr": MethodInfo(_GATED, "darc adding Δr only where the target data hold (φ(s), a)", _WHERE),
     "bc": MethodInfo(_FREE, "behaviour cloning of the source actions; collects nothing", "standard baseline"),
@@ -445,7 +454,8 @@ class TransferConfig:
     ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus, ours-filtered,
     ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
     ours-filtered-absolute-eta, darc-filtered, ours-filtered-defer, ours-filtered-defer-stochastic,
-    ours-filtered-supported, ours-supported-dr, darc-supported-dr, h2o."""
+    ours-filtered-supported, ours-auto, ours-evidence, ours-centred, ours-coverage, ours-supported-dr,
+    darc-supported-dr, h2o."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000
