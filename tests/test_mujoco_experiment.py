@@ -203,7 +203,7 @@ def test_action_log_density_is_the_tanh_gaussian_density_in_the_unit_box() -> No
     """Hand check: a = tanh(u), u ~ N(μ, σ²) → log π(a) = log N(atanh a; μ, σ) − log(1 − a²), per dimension."""
     from shiftrl.learners import AWACConfig, AWACLearner, make_learner
 
-    space = gym.spaces.Box(low=np.array([-2.0]), high=np.array([2.0]), dtype=np.float32)
+    space = gym.spaces.Box(low=np.array([-2.0], np.float32), high=np.array([2.0], np.float32), dtype=np.float32)
     obs_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
     learner = make_learner("awac", obs_space, space, AWACConfig(hidden_sizes=(8,)), seed=0)
     assert isinstance(learner, AWACLearner)
