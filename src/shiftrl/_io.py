@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import csv
 import io
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -13,7 +14,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:  # numpy stays a lazy import: pool workers must set thread limits before BLAS loads
     import numpy as np
 
-__all__ = ["atomic_path", "atomic_save_npz", "atomic_write_bytes", "atomic_write_text"]
+__all__ = ["atomic_path", "atomic_save_npz", "atomic_write_bytes", "atomic_write_csv", "atomic_write_text"]
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
@@ -31,6 +32,14 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """UTF-8 text version of :func:`atomic_write_bytes`."""
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_csv(path: str | os.PathLike[str], rows: Iterable[Sequence[object]]) -> Path:
+    """``rows`` (the header first) as CSV through :func:`atomic_write_text`, with ``csv.writer``'s quoting and
+    Unix line ends (every figure's CSV is written this way, so that a committed one regenerates byte for byte)."""
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerows(rows)
+    return atomic_write_text(path, buffer.getvalue())
 
 
 def atomic_save_npz(path: str | os.PathLike[str], **arrays: np.ndarray) -> Path:

@@ -16,7 +16,6 @@ The experiments add their own figures with :func:`plot_curves` or through ``buil
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import io
 import json
@@ -29,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from shiftrl._io import atomic_write_bytes, atomic_write_text
+from shiftrl._io import atomic_write_bytes, atomic_write_csv, atomic_write_text
 from shiftrl.evaluation import LAST_STD_SUFFIX, last_iterations_std, record_float
 
 __all__ = [
@@ -460,25 +459,14 @@ def plot_curves(
         fig.suptitle(title)
     atomic_write_bytes(out_png, png_bytes(fig))
 
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["method", "series", x, "n", "mean", "ci_low", "ci_high"])
+    table: list[list[object]] = [["method", "series", x, "n", "mean", "ci_low", "ci_high"]]
     for y in ys:
-        for p in series[y]:
-            writer.writerow(
-                [
-                    p["method"],
-                    y,
-                    csv_value(p["x"]),
-                    p["n"],
-                    csv_value(p["mean"]),
-                    csv_value(p["ci_low"]),
-                    csv_value(p["ci_high"]),
-                ]
-            )
-        for label, value in (reference_lines or {}).get(y, {}).items():
-            writer.writerow([label, y, "", "", csv_value(value), "", ""])
-    atomic_write_text(out_png.with_suffix(".csv"), buffer.getvalue())
+        table += [
+            [p["method"], y, csv_value(p["x"]), p["n"], *(csv_value(p[k]) for k in ("mean", "ci_low", "ci_high"))]
+            for p in series[y]
+        ]
+        table += [[label, y, "", "", csv_value(v), "", ""] for label, v in (reference_lines or {}).get(y, {}).items()]
+    atomic_write_csv(out_png.with_suffix(".csv"), table)
     return out_png
 
 

@@ -13,8 +13,6 @@ budget) and the report draws it as a horizontal reference line.
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -22,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from shiftrl._io import atomic_write_bytes, atomic_write_text
+from shiftrl._io import atomic_write_bytes, atomic_write_csv, atomic_write_text
 from shiftrl.experiments.runner import RunSpec
 from shiftrl.transfer import METHODS
 
@@ -151,15 +149,14 @@ def budget_report(out: Path, spec: BudgetReport) -> dict[str, Path]:
     fig = Figure(figsize=(9.6, 3.6), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["method", "series", "budget", "total_target_interactions", "n", "mean", "ci_low", "ci_high"])
+    table: list[list[object]] = [
+        ["method", "series", "budget", "total_target_interactions", "n", "mean", "ci_low", "ci_high"]
+    ]
     methods = list(dict.fromkeys(p["method"] for p in points[first]))
     for ax, metric, label in zip(axes, (first, right), (spec.metrics[0][1], right_label), strict=True):
         for j, method in enumerate(methods):
             pts = [p for p in points[metric] if p["method"] == method]
-            for p in pts:
-                writer.writerow([method, metric, p["budget"], p["total"], p["n"], p["mean"], p["low"], p["high"]])
+            table += [[method, metric, p["budget"], p["total"], p["n"], p["mean"], p["low"], p["high"]] for p in pts]
             color = f"C{j % 10}"
             if not pts[0]["uses_target"]:
                 ax.axhline(pts[0]["mean"], color=color, linestyle="--", linewidth=1, label=f"{method} (no target data)")
@@ -186,5 +183,5 @@ def budget_report(out: Path, spec: BudgetReport) -> dict[str, Path]:
     axes[0].legend(loc="best", fontsize="x-small")
     fig.suptitle(spec.figure_title)
     written["budget"] = atomic_write_bytes(out / "budget.png", png_bytes(fig))
-    written["budget_csv"] = atomic_write_text(out / "budget.csv", buffer.getvalue())
+    written["budget_csv"] = atomic_write_csv(out / "budget.csv", table)
     return written

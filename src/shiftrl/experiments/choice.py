@@ -40,8 +40,6 @@ value of it.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import textwrap
@@ -437,7 +435,7 @@ def plot_choice(results: Sequence[TaskResult], candidates: Sequence[str], out_pn
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from shiftrl._io import atomic_write_bytes, atomic_write_text
+    from shiftrl._io import atomic_write_bytes, atomic_write_csv
     from shiftrl.report import csv_value, png_bytes
 
     if not results:
@@ -487,27 +485,15 @@ def plot_choice(results: Sequence[TaskResult], candidates: Sequence[str], out_pn
     def num(x: float | None) -> str:
         return "" if x is None else csv_value(x)
 
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["task", "metric", "method", "role", "n", "mean", "ci_low", "ci_high", "collisions", "verdict"])
+    table: list[list[object]] = [
+        ["task", "metric", "method", "role", "n", "mean", "ci_low", "ci_high", "collisions", "verdict"]
+    ]
     for r, rows in zip(results, panels, strict=True):
         for row in rows:
             s = row.summary
-            writer.writerow(
-                [
-                    row.task,
-                    r.task.metric,
-                    row.method,
-                    row.role,
-                    s.n,
-                    num(s.mean),
-                    num(s.low),
-                    num(s.high),
-                    num(s.collisions),
-                    row.verdict,
-                ]
-            )
-    atomic_write_text(out_png.with_suffix(".csv"), buffer.getvalue())
+            stats = (num(s.mean), num(s.low), num(s.high), num(s.collisions))
+            table.append([row.task, r.task.metric, row.method, row.role, s.n, *stats, row.verdict])
+    atomic_write_csv(out_png.with_suffix(".csv"), table)
     return out_png
 
 

@@ -21,8 +21,6 @@ eval_return_std, percent_of_dataset, normalised`` (D4RL's scale).
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -30,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from shiftrl._io import atomic_write_bytes, atomic_write_text
+from shiftrl._io import atomic_write_bytes, atomic_write_csv, atomic_write_text
 
 __all__ = [
     "EXPERIMENT_NAME",
@@ -177,7 +175,7 @@ def plot_quality_curves(records: Sequence[Mapping[str, Any]], out_png: Path) -> 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from shiftrl.report import png_bytes
+    from shiftrl.report import csv_value, png_bytes
 
     rows = curve_rows(records)
     tasks = list(dict.fromkeys(r["task"] for r in rows))
@@ -208,13 +206,11 @@ def plot_quality_curves(records: Sequence[Mapping[str, Any]], out_png: Path) -> 
     fig.suptitle("Offline learners on the source dataset (mean, 95% CI over seeds)", fontsize="medium")
     atomic_write_bytes(out_png, png_bytes(fig))
 
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["task", "learner", "variant", "updates", "n", "mean", "ci_low", "ci_high"])
+    table: list[list[object]] = [["task", "learner", "variant", "updates", "n", "mean", "ci_low", "ci_high"]]
     for r in rows:
-        stats = ["" if not math.isfinite(r[k]) else repr(float(r[k])) for k in ("mean", "ci_low", "ci_high")]
-        writer.writerow([r["task"], r["learner"], r["variant"], r["updates"], r["n"], *stats])
-    atomic_write_text(out_png.with_suffix(".csv"), buffer.getvalue())
+        stats = [csv_value(r[k]) for k in ("mean", "ci_low", "ci_high")]
+        table.append([r["task"], r["learner"], r["variant"], r["updates"], r["n"], *stats])
+    atomic_write_csv(out_png.with_suffix(".csv"), table)
     return out_png
 
 
