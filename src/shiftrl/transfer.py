@@ -329,6 +329,7 @@ _SAFE = "ours with this project's safe-collection remedies undone"
 _BOUNDED = "This project's bounded uses of the classifiers"
 _DEFER = "ours-filtered whose graph leaves some choices to the learned policy"
 _EVIDENCE = "The correction chosen from the classifiers' evidence"
+_PARTS = "ours-evidence's parts, one at a time on ours (diagnostic ablations)"
 _GATED = "This project's Δr only where the target data identify it"
 _PUBLISHED = "Published off-dynamics baselines added to the comparison"
 _FREE = "The free baseline: the source data alone"
@@ -387,10 +388,8 @@ METHOD_INFO: dict[str, MethodInfo] = {
         "ours-auto, robust: sticky choice, median-centred eq. 14, graph acts by its p̂'s coverage",
         _ROBUST,
     ),
-    "ours-centred": MethodInfo(
-        _EVIDENCE, "ours with eq. 14 less its median over the source (ours-evidence's)", _ROBUST
-    ),
-    "ours-coverage": MethodInfo(_EVIDENCE, "ours whose graph acts by its p̂'s coverage (ours-evidence's)", _ROBUST),
+    "ours-centred": MethodInfo(_PARTS, "ours with eq. 14 less its median over the source (ours-evidence's)", _ROBUST),
+    "ours-coverage": MethodInfo(_PARTS, "ours whose graph acts by its p̂'s coverage (ours-evidence's)", _ROBUST),
     "ours-supported-dr": MethodInfo(_GATED, "ours adding Δr only where the target data hold (φ(s), a)", _WHERE),
     "darc-supported-dr": MethodInfo(_GATED, "darc adding Δr only where the target data hold (φ(s), a)", _WHERE),
     "bc": MethodInfo(_FREE, "behaviour cloning of the source actions; collects nothing", "standard baseline"),
