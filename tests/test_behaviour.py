@@ -458,6 +458,31 @@ def test_coverage_a_half_covered_pair_acts_on_half_of_the_unsupported_draws() ->
     assert math.isnan(policy.mean_coverage) and policy.n_unsupported_steps == 0
 
 
+def test_dirichlet_coverage_lets_a_deterministic_graph_act_on_a_pair_seen_once() -> None:
+    # (s0, 1) seen once: Good–Turing's c = 0 (the test above), but no repeated pair shows a second outcome
+    # (s5's pair: to s6 twice), so α̂ = 0 and c = 1: the graph acts although the policy does not support it.
+    transitions = [BAD, (0, 1, 1.0, 2, True), (5, 0, 0.0, 6, False), (5, 0, 0.0, 6, False)]
+    g = graph_of(transitions, policy_support=1.0, policy_support_when="dirichlet")
+    policy = GraphBehaviourPolicy(g, None, Proportional(0, [0.95, 0.05]), np.random.default_rng(0))
+    assert policy.concentration == 0.0
+    np.testing.assert_array_equal(policy(obs(*[0] * 100)), [1] * 100)
+    assert (policy.n_graph_steps, policy.n_unsupported_steps, policy.n_vetoed_steps) == (100, 100, 0)
+    assert policy.mean_coverage == 1.0
+
+
+def test_dirichlet_coverage_in_a_noisy_graph_acts_on_a_share_of_the_unsupported_draws() -> None:
+    # Repeated pairs: s5's to s6 and s7 (two outcomes), s8's to s9 twice (one): α̂ = 1, so (s0, 1), seen once,
+    # has c = 1/(1 + 1) = 0.5 and the graph takes about half of the steps the policy does not support.
+    noisy = [(5, 0, 0.0, 6, False), (5, 0, 0.0, 7, False), (8, 0, 0.0, 9, False), (8, 0, 0.0, 9, False)]
+    g = graph_of([BAD, (0, 1, 1.0, 2, True), *noisy], policy_support=1.0, policy_support_when="dirichlet")
+    policy = GraphBehaviourPolicy(g, None, Proportional(0, [0.95, 0.05]), np.random.default_rng(0))
+    assert policy.concentration == pytest.approx(1.0, rel=1e-12)
+    n = 4000
+    from_graph = policy(obs(*[0] * n)) == 1
+    assert abs(int(from_graph.sum()) - n // 2) < 4 * 31.6  # Binomial(4000, 0.5), within 4σ
+    assert policy.mean_coverage == pytest.approx(0.5) and policy.n_vetoed_steps == n - int(from_graph.sum())
+
+
 def test_coverage_exempts_an_untried_pick_as_a_deliberate_try() -> None:
     # s0 knows only action 0 (bad, Q = −1 < u = 0); action 1 is known elsewhere, so the graph tries it at s0.
     g = graph_of([BAD, (5, 1, 0.0, 6, True)], policy_support=1.0, policy_support_when="coverage", untried_value=0.0)

@@ -21,11 +21,13 @@ from shiftrl.graph import (
     KBinsEmbedding,
     TransitionGraph,
     bellman_backup,
+    dirichlet_coverage,
     embedding_from_state_dict,
     empirical_dynamics,
     empirical_dynamics_target_first,
     good_turing_coverage,
     intrinsic_reward,
+    outcome_concentration,
     pair_evidence,
     pair_outcomes,
     self_loop_backup,
@@ -178,10 +180,87 @@ def test_pair_coverage_counts_source_and_target_outcomes_seen_once() -> None:
     np.testing.assert_allclose(g.pair_coverage(np.array([1]), np.array([0])), [2 / 3])
 
 
+def test_outcome_concentration_by_hand() -> None:
+    # Pairs (N, d) = (2, 2), (2, 1): Σd/α = 2/α + 2/(α+1)·... i.e. 3/α = 2/α + 2/(α+1) -> α = 1.
+    assert outcome_concentration(np.array([2, 2]), np.array([2, 1])) == pytest.approx(1.0, rel=1e-12)
+    # (3, 2), (3, 1): 1/α = 2/(α+1) + 2/(α+2) -> 3α² + 3α − 2 = 0 -> α = (√33 − 3)/6.
+    want = (math.sqrt(33.0) - 3.0) / 6.0
+    assert outcome_concentration(np.array([3, 3]), np.array([2, 1])) == pytest.approx(want, rel=1e-12)
+    # Pairs seen once carry no evidence.
+    assert outcome_concentration(np.array([3, 3, 1, 1]), np.array([2, 1, 1, 1])) == pytest.approx(want, rel=1e-12)
+    # Deterministic: no repeated pair shows a second outcome; every repeated pair all new: ∞; nothing repeated: 0.
+    assert outcome_concentration(np.array([5, 2, 1]), np.array([1, 1, 1])) == 0.0
+    assert outcome_concentration(np.array([2, 3, 1]), np.array([2, 3, 1])) == math.inf
+    assert outcome_concentration(np.array([1, 1]), np.array([1, 1])) == 0.0
+    assert outcome_concentration(np.zeros(0, np.int64), np.zeros(0, np.int64)) == 0.0
+    with pytest.raises(ValueError, match="pair 1 has N = 2 and 3 outcomes"):
+        outcome_concentration(np.array([1, 2]), np.array([1, 3]))
+    with pytest.raises(ValueError, match="pair 0 has N = 1 and 0 outcomes"):
+        outcome_concentration(np.array([1]), np.array([0]))
+    with pytest.raises(ValueError, match="expected two"):
+        outcome_concentration(np.array([1, 2]), np.array([1]))
+
+
+def _ewens_log_likelihood(alpha: float, n: np.ndarray, d: np.ndarray) -> float:
+    return float(np.sum(d * math.log(alpha) + [math.lgamma(alpha) - math.lgamma(alpha + k) for k in n]))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(2, 30), st.integers(1, 30)), min_size=1, max_size=12))
+def test_outcome_concentration_maximises_the_ewens_likelihood(pairs: list[tuple[int, int]]) -> None:
+    n = np.array([k for k, _ in pairs])
+    d = np.minimum(np.array([j for _, j in pairs]), n)
+    alpha = outcome_concentration(n, d)
+    if not (d >= 2).any():
+        assert alpha == 0.0
+    elif (d == n).all():
+        assert alpha == math.inf
+    else:
+        best = _ewens_log_likelihood(alpha, n, d)
+        for factor in (0.9, 0.99, 1.01, 1.1):
+            assert best >= _ewens_log_likelihood(alpha * factor, n, d) - 1e-9
+
+
+def test_dirichlet_coverage_by_hand() -> None:
+    np.testing.assert_allclose(dirichlet_coverage(np.array([1, 3]), 1.0), [0.5, 0.75])
+    np.testing.assert_array_equal(dirichlet_coverage(np.array([1, 7]), 0.0), [1.0, 1.0])
+    np.testing.assert_array_equal(dirichlet_coverage(np.array([1, 7]), math.inf), [0.0, 0.0])
+    with pytest.raises(ValueError, match="concentration: expected a value >= 0"):
+        dirichlet_coverage(np.array([1]), -1.0)
+    with pytest.raises(ValueError, match="concentration: expected a value >= 0"):
+        dirichlet_coverage(np.array([1]), math.nan)
+    with pytest.raises(ValueError, match="expected \\(P,\\) counts >= 1"):
+        dirichlet_coverage(np.array([0]), 1.0)
+
+
+def test_graph_outcome_concentration_and_pair_dirichlet_coverage() -> None:
+    g = TransitionGraph(GraphConfig(target_overrides_source=True), embedding=IdentityEmbedding())
+    assert g.outcome_concentration() == 0.0  # an empty graph
+    g.add(0, 0, 0.0, 1, False, target=False)
+    g.add(0, 0, 0.0, 2, False)  # (0, 0): the target contradicts the source; p̂ is the target's: N = 1, one outcome
+    g.add(3, 0, 0.0, 4, False)
+    g.add(3, 0, 0.0, 4, False)  # (3, 0): N = 2, one outcome
+    assert not g.looks_stochastic() and g.outcome_concentration() == 0.0
+    g.add(8, 0, 0.0, 9, False, target=False)
+    g.add(8, 0, 0.0, 7, False, target=False)  # (8, 0): the source alone, N = 2, two outcomes
+    g.add(5, 1, 0.0, 6, True)  # (5, 1): seen once, no evidence
+    assert g.looks_stochastic() and g.outcome_concentration() == pytest.approx(1.0, rel=1e-12)
+    got = g.pair_dirichlet_coverage(np.array([0, 8, 5, 5]), np.array([0, 0, 1, 0]), 1.0)
+    np.testing.assert_allclose(got, [0.5, 2 / 3, 0.5, np.nan])  # (0, 0) rests on its one target transition
+    pooled = TransitionGraph(GraphConfig(target_overrides_source=False), embedding=IdentityEmbedding())
+    pooled.add(0, 0, 0.0, 1, False, target=False)
+    pooled.add(0, 0, 0.0, 2, False)
+    pooled.add(3, 0, 0.0, 4, False)
+    pooled.add(3, 0, 0.0, 4, False)  # without the override p̂ pools them: (2, 2) and (2, 1) -> α̂ = 1
+    assert pooled.outcome_concentration() == pytest.approx(1.0, rel=1e-12)
+
+
 def test_coverage_config_needs_the_support_test() -> None:
     with pytest.raises(ValueError, match=r"GraphConfig\.policy_support: expected a value > 0 with policy_support_when"):
         GraphConfig(policy_support_when="coverage")
     assert GraphConfig(policy_support=1.0, policy_support_when="coverage").policy_support_when == "coverage"
+    with pytest.raises(ValueError, match="policy_support_when = 'dirichlet'"):
+        GraphConfig(policy_support_when="dirichlet")
 
 
 def test_intrinsic_reward_by_hand_on_three_states() -> None:

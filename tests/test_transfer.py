@@ -78,6 +78,7 @@ def test_relabel_source_adds_delta_r() -> None:
         # Δr = 0, −1, −2 less its median −1; the target's rows keep theirs
         ("ours-centred", 5, [2.0, 1.0, 0.0, 5.0, 5.0]),
         ("ours-coverage", 5, [1.0, 0.0, -1.0, 5.0, 5.0]),
+        ("ours-dirichlet", 5, [1.0, 0.0, -1.0, 5.0, 5.0]),
     ],
 )
 def test_training_data_per_method(method: str, n: int, rewards: list[float]) -> None:
@@ -616,6 +617,13 @@ def test_the_ablations_of_ours_evidence_take_one_of_its_parts_each() -> None:
     assert {k: v for k, v in evidence.collector.overrides if not k.startswith("action_")} == dict(
         coverage.collector.overrides
     )
+    # ours-dirichlet is ours-coverage with the coverage pooled over the pairs, nothing else
+    dirichlet = METHODS["ours-dirichlet"]
+    assert dirichlet.correction == Eq14() and isinstance(dirichlet.collector, GraphCollector)
+    assert dict(dirichlet.collector.overrides) == {
+        **dict(coverage.collector.overrides),
+        "policy_support_when": "dirichlet",
+    }
 
 
 def test_ours_evidence_keeps_its_choice_while_the_accuracy_oscillates_within_its_noise() -> None:
@@ -667,6 +675,18 @@ def test_ours_evidence_runs_and_records_its_evidence_and_its_collection() -> Non
     )  # fmt: skip
     keys = set().union(*(row.keys() for row in auto.record["iterations"]))
     assert not any(k.startswith(("graph_coverage", "graph_unsupported")) or k.endswith("_se") for k in keys)
+
+
+def test_ours_dirichlet_records_the_coverage_of_a_pair_seen_once() -> None:
+    cfg = replace(SMOKE.transfer, method="ours-dirichlet", iterations=1)
+    result = run_transfer(make_source_data(SMOKE, 0), GridWorld("paper:target"), make_target_data(SMOKE, 0), cfg, 0)
+    row = result.record["iterations"][1]
+    # The gridworld's dynamics are deterministic and φ separates its cells: α̂ = 0, so every pair has c = 1.
+    assert row["graph_coverage_once"] == 1.0 and row["graph_coverage_mean"] == 1.0
+    assert row["graph_vetoed_steps"] == 0 and row["graph_steps"] == round(
+        row["graph_hit_rate"] * cfg.steps_per_iteration
+    )
+    assert "graph_coverage_once" not in result.record["iterations"][0]
 
 
 def _log_with_returns(returns: list[float]) -> dict[str, object]:

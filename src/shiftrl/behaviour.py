@@ -166,6 +166,9 @@ class GraphBehaviourPolicy:
                 )
             self._probabilities = probabilities
             self._action_offset = int(getattr(fallback_policy, "action_offset", 0))
+        # GraphConfig.policy_support_when = "dirichlet": α̂ of the graph this collection starts from, fixed for the
+        # collection (one fit per behaviour policy, and every worker copy carries the same value).
+        self.concentration = graph.outcome_concentration() if graph.config.policy_support_when == "dirichlet" else None
         self._n_steps = 0
         self._n_vetoed_steps = 0
         self._n_graph_steps = 0
@@ -301,14 +304,21 @@ class GraphBehaviourPolicy:
             self.graph.backup_vertices(keys)  # act on fresh values (GraphConfig.backup_before_acting)
         greedy, found = self.graph.greedy_actions(keys, self.rng)
         veto_when = self.graph.config.policy_support_when
-        if veto_when == "coverage" and found.any():
+        if veto_when in ("coverage", "dirichlet") and found.any():
             self._act_by_coverage(obs, keys, greedy, found)
-        if (
-            self._probabilities is not None
+        # The global veto: "always", or "stochastic" while p̂ shows noise (the coverage rules act per pair above).
+        # Asked only where a veto can apply, so looks_stochastic() runs exactly when it did before "dirichlet".
+        can_veto = self._probabilities is not None or (
+            self._log_density is not None and self.action_embedding is not None
+        )
+        global_veto = (
+            can_veto
             and found.any()
             and veto_when != "coverage"
+            and veto_when != "dirichlet"
             and self.graph.rule_applies(veto_when)
-        ):
+        )
+        if self._probabilities is not None and global_veto:
             # GraphConfig.policy_support: the learned policy vetoes greedy actions it gives too little probability.
             rows = np.flatnonzero(found)
             probs = np.asarray(self._probabilities(obs[rows]))
@@ -317,13 +327,7 @@ class GraphBehaviourPolicy:
             found[vetoed] = False
             greedy[vetoed] = 0
             self._n_vetoed_steps += len(vetoed)
-        if (
-            self._log_density is not None
-            and self.action_embedding is not None
-            and found.any()
-            and veto_when != "coverage"
-            and self.graph.rule_applies(veto_when)
-        ):
+        if self._log_density is not None and self.action_embedding is not None and global_veto:
             # The same veto for Box actions: the graph's decoded action against the policy's density there.
             rows = np.flatnonzero(found)
             proposed = self.action_embedding.decode(greedy[rows])
@@ -380,13 +384,17 @@ class GraphBehaviourPolicy:
         return policy_supports(np.asarray(self._probabilities(obs)), greedy - self._action_offset, support)
 
     def _act_by_coverage(self, obs: np.ndarray, keys: np.ndarray, greedy: np.ndarray, found: np.ndarray) -> None:
-        """``GraphConfig.policy_support_when = "coverage"``: keep each found row with probability ``c + (1 − c)·s``.
+        """``GraphConfig.policy_support_when = "coverage"`` or ``"dirichlet"``: keep each found row with probability
+        ``c + (1 − c)·s`` (``c``: Good–Turing or the pooled Dirichlet coverage of the greedy pair).
 
         ``found`` and ``greedy`` are changed in place (a row handed to the learned policy gets found False). An
         untried pick (no recorded pair) has ``c = 1``: a deliberate try, exempt as from ``min_evidence``.
         """
         rows = np.flatnonzero(found)
-        cover = self.graph.pair_coverage(keys[rows], greedy[rows])
+        if self.concentration is not None:
+            cover = self.graph.pair_dirichlet_coverage(keys[rows], greedy[rows], self.concentration)
+        else:
+            cover = self.graph.pair_coverage(keys[rows], greedy[rows])
         recorded = ~np.isnan(cover)
         cover = np.where(recorded, cover, 1.0)
         supported = self._supports(obs[rows], greedy[rows])

@@ -49,7 +49,7 @@ from shiftrl.correction_maths import CorrectionConfig
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
 from shiftrl.evaluation import LAST_STD_SUFFIX, evaluate, last_iterations_std, longest_run, per_thousand, record_float
-from shiftrl.graph import SAFE_COLLECTION, ActionEmbedding, Embedding, GraphConfig, TransitionGraph
+from shiftrl.graph import SAFE_COLLECTION, ActionEmbedding, Embedding, GraphConfig, TransitionGraph, dirichlet_coverage
 from shiftrl.learners import AWACConfig, BCConfig, BCLearner, IQLConfig, OfflineLearner, make_learner
 
 __all__ = [
@@ -226,6 +226,8 @@ _NOISY_GRAPH: dict[str, Any] = {**_THIN_GRAPH, "min_evidence_when": "stochastic"
 _VETO_GRAPH: dict[str, Any] = {**_NOISY_GRAPH, "policy_support": SUPPORT, "policy_support_when": "stochastic"}
 # Where the graph acts, from each greedy pair's Good–Turing coverage and the learned policy's support of it.
 _COVERAGE_GRAPH: dict[str, Any] = {"policy_support": SUPPORT, "policy_support_when": "coverage"}
+# ... with the coverage pooled over the pairs (a Dirichlet process's N/(N + α̂)), which a pair seen once can have.
+_DIRICHLET_GRAPH: dict[str, Any] = {"policy_support": SUPPORT, "policy_support_when": "dirichlet"}
 # Box actions only: K-bins of the actions' first 2 principal components, at their quantiles (as the state φ bins
 # its components), instead of K-bins of every action dimension (docs/method.md, "A φ for continuous actions").
 _CONTINUOUS_ACTIONS: dict[str, Any] = {
@@ -289,6 +291,8 @@ METHODS: dict[str, MethodSpec] = {
     # or its graph that acts by its p̂'s coverage.
     "ours-centred": _ours(Eq14(centre="median")),
     "ours-coverage": _ours(**_COVERAGE_GRAPH),
+    # ... and that graph with the coverage pooled over its pairs, the remedy for where ours-coverage loses (comb).
+    "ours-dirichlet": _ours(**_DIRICHLET_GRAPH),
     # Eq. 14's Δr only where the target data hold (φ(s), a) (docs/method.md, "Δr only where the target identifies
     # it"); darc-supported-dr is the same change to the baseline, so that the two can be compared fairly.
     "ours-supported-dr": _ours(Eq14(support="target-pairs")),
@@ -329,7 +333,7 @@ _SAFE = "ours with this project's safe-collection remedies undone"
 _BOUNDED = "This project's bounded uses of the classifiers"
 _DEFER = "ours-filtered whose graph leaves some choices to the learned policy"
 _EVIDENCE = "The correction chosen from the classifiers' evidence"
-_PARTS = "ours-evidence's parts, one at a time on ours (diagnostic ablations)"
+_PARTS = "ours-evidence's parts and a remedy of one, each alone on ours (diagnostic ablations)"
 _GATED = "This project's Δr only where the target data identify it"
 _PUBLISHED = "Published off-dynamics baselines added to the comparison"
 _FREE = "The free baseline: the source data alone"
@@ -390,6 +394,9 @@ METHOD_INFO: dict[str, MethodInfo] = {
     ),
     "ours-centred": MethodInfo(_PARTS, "ours with eq. 14 less its median over the source (ours-evidence's)", _ROBUST),
     "ours-coverage": MethodInfo(_PARTS, "ours whose graph acts by its p̂'s coverage (ours-evidence's)", _ROBUST),
+    "ours-dirichlet": MethodInfo(
+        _PARTS, "ours-coverage with the coverage pooled over the graph's pairs", _here("The graph's coverage pooled")
+    ),
     "ours-supported-dr": MethodInfo(_GATED, "ours adding Δr only where the target data hold (φ(s), a)", _WHERE),
     "darc-supported-dr": MethodInfo(_GATED, "darc adding Δr only where the target data hold (φ(s), a)", _WHERE),
     "bc": MethodInfo(_FREE, "behaviour cloning of the source actions; collects nothing", "standard baseline"),
@@ -453,7 +460,7 @@ class TransferConfig:
     ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus, ours-filtered,
     ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
     ours-filtered-absolute-eta, darc-filtered, ours-filtered-defer, ours-filtered-defer-stochastic,
-    ours-filtered-supported, ours-auto, ours-evidence, ours-centred, ours-coverage, ours-supported-dr,
+    ours-filtered-supported, ours-auto, ours-evidence, ours-centred, ours-coverage, ours-dirichlet, ours-supported-dr,
     darc-supported-dr, h2o."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
@@ -820,7 +827,11 @@ class _RunLog:
             self.pending["graph_untried_steps"] = policy.n_untried_steps
             if policy.graph.config.policy_support > 0:  # only then: older records stay byte-identical
                 self.pending["graph_vetoed_steps"] = policy.n_vetoed_steps
-            if policy.graph.config.policy_support_when == "coverage":  # only then, likewise
+            if policy.concentration is not None:  # "dirichlet" only: c of a pair seen once, 1/(1 + α̂), finite
+                self.pending["graph_coverage_once"] = record_float(
+                    float(dirichlet_coverage(np.ones(1), policy.concentration)[0])
+                )
+            if policy.graph.config.policy_support_when in ("coverage", "dirichlet"):  # only then, likewise
                 self.pending["graph_steps"] = policy.n_graph_steps
                 self.pending["graph_unsupported_steps"] = policy.n_unsupported_steps
                 self.pending["graph_coverage_steps"] = policy.n_covered_steps

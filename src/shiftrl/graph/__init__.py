@@ -29,6 +29,8 @@ Pure functions, one per equation:
   (``GraphConfig.min_evidence``);
 * :func:`good_turing_coverage` — the Good–Turing share of a pair's next outcomes that p̂ has already seen
   (``GraphConfig.policy_support_when = "coverage"``);
+* :func:`outcome_concentration`, :func:`dirichlet_coverage` — that share pooled over the pairs by a Dirichlet
+  process (``GraphConfig.policy_support_when = "dirichlet"``);
 * :func:`self_loop_backup` — eq. 8 solved exactly for a pair that loops back to its own state
   (``GraphConfig.exact_self_loops``).
 
@@ -56,10 +58,12 @@ from shiftrl.graph.embeddings import (
 )
 from shiftrl.graph.equations import (
     bellman_backup,
+    dirichlet_coverage,
     empirical_dynamics,
     empirical_dynamics_target_first,
     good_turing_coverage,
     intrinsic_reward,
+    outcome_concentration,
     pair_evidence,
     pair_outcomes,
     self_loop_backup,
@@ -82,6 +86,7 @@ __all__ = [
     "SupportsProbTarget",
     "TransitionGraph",
     "bellman_backup",
+    "dirichlet_coverage",
     "embedding_from_state_dict",
     "empirical_dynamics",
     "empirical_dynamics_target_first",
@@ -89,6 +94,7 @@ __all__ = [
     "intrinsic_reward",
     "make_action_embedding",
     "make_embedding",
+    "outcome_concentration",
     "pair_evidence",
     "pair_outcomes",
     "self_loop_backup",

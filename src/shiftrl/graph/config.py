@@ -103,7 +103,7 @@ class GraphConfig:
     every evidence level, so min_evidence cannot remove it; docs/method.md, "Leaving to the learned policy what it
     does not support"). Value iteration is unchanged; only who acts changes."""
 
-    policy_support_when: Literal["always", "stochastic", "coverage"] = "always"
+    policy_support_when: Literal["always", "stochastic", "coverage", "dirichlet"] = "always"
     """When ``policy_support`` applies: ``"always"`` or, as for ``min_evidence_when``, only while p̂ gives some pair
     two or more outcomes (:meth:`~shiftrl.graph.TransitionGraph.looks_stochastic`). Why ``"stochastic"``: a pair
     with two outcomes is the data's evidence that φ merges situations (or that the world is noisy); where every
@@ -119,7 +119,15 @@ class GraphConfig:
     flag for the whole graph, and on K-bins of a continuous state some pair always shows two outcomes, so the veto
     then applies everywhere, also where p̂ is well covered (docs/method.md, "A robust choice of the correction,
     and a graph that acts by its p̂'s coverage"). A value of this field rather than a new field, so that no
-    committed run's config, and hence no run id, changes."""
+    committed run's config, and hence no run id, changes.
+
+    ``"dirichlet"``: as ``"coverage"``, with ``c = N/(N + α̂)`` (:func:`~shiftrl.graph.dirichlet_coverage`), where
+    α̂ is the concentration of a Dirichlet process fitted to every pair's outcomes under p̂ when the collection's
+    behaviour policy is built (:meth:`~shiftrl.graph.TransitionGraph.outcome_concentration`). Why: Good–Turing
+    gives a pair seen once ``c = 0`` whatever the rest of the graph shows, so in a deterministic graph the
+    frontier, where the data stop, is left to the learned policy; the pooled estimate is ``c = 1`` there (α̂ = 0)
+    and stays below 1 for a pair seen once where the graph's repeated pairs often show new outcomes (docs/method.md,
+    "The graph's coverage pooled over its pairs")."""
 
     exact_self_loops: bool = False
     """How the incremental updates of eq. 8 (the step's pair, the sampled batch of Algorithm 1 line 23, the
@@ -220,8 +228,8 @@ class GraphConfig:
             ),
             (
                 "policy_support_when",
-                self.policy_support_when in ("always", "stochastic", "coverage"),
-                "'always', 'stochastic' or 'coverage'",
+                self.policy_support_when in ("always", "stochastic", "coverage", "dirichlet"),
+                "'always', 'stochastic', 'coverage' or 'dirichlet'",
             ),
             ("action_phi", self.action_phi in ("kbins", "pca"), "'kbins' or 'pca'"),
             (
@@ -244,10 +252,10 @@ class GraphConfig:
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"GraphConfig.{name}: expected {expected}, got {getattr(self, name)!r}")
-        if self.policy_support_when == "coverage" and self.policy_support == 0:
+        if self.policy_support_when in ("coverage", "dirichlet") and self.policy_support == 0:
             raise ValueError(
-                "GraphConfig.policy_support: expected a value > 0 with policy_support_when = 'coverage' (its test "
-                f"is s), got {self.policy_support!r}"
+                f"GraphConfig.policy_support: expected a value > 0 with policy_support_when = "
+                f"{self.policy_support_when!r} (its test is s), got {self.policy_support!r}"
             )
         if self.bins_features is not None:
             if len(self.bins_features) == 0 or any(i < 0 for i in self.bins_features):

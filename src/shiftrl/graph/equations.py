@@ -13,7 +13,10 @@
 * :func:`pair_evidence` — how many transitions eq. 6's ``p̂(·|s,a)`` rests on, which the greedy choice of
   Algorithm 1 line 17 may require to be large enough (``GraphConfig.min_evidence``, a departure);
 * :func:`good_turing_coverage` — the Good–Turing estimate of how much of ``p(·|s,a)``'s mass the outcomes seen
-  so far cover, which decides how often the graph acts (``GraphConfig.policy_support_when = "coverage"``, a departure).
+  so far cover, which decides how often the graph acts (``GraphConfig.policy_support_when = "coverage"``, a departure);
+* :func:`outcome_concentration`, :func:`dirichlet_coverage` — the same estimate pooled over every pair: the
+  concentration of a Dirichlet process fitted to all pairs' outcome counts, and the share of a pair's next outcomes
+  it predicts p̂ has already seen (``GraphConfig.policy_support_when = "dirichlet"``, a departure).
 
 Arrays are indexed by dense ids: ``edge_sa`` maps an edge to its state-action pair, ``sa_vertex`` a pair to its
 vertex. :class:`shiftrl.graph.TransitionGraph` keeps those arrays and calls these functions.
@@ -27,10 +30,12 @@ import numpy as np
 
 __all__ = [
     "bellman_backup",
+    "dirichlet_coverage",
     "empirical_dynamics",
     "empirical_dynamics_target_first",
     "good_turing_coverage",
     "intrinsic_reward",
+    "outcome_concentration",
     "pair_evidence",
     "self_loop_backup",
     "state_values",
@@ -165,6 +170,92 @@ def good_turing_coverage(pair_counts: np.ndarray, pair_singletons: np.ndarray) -
             f"good_turing_coverage: pair {i} has N = {int(n[i])} and n1 = {int(n1[i])}; expected 0 <= n1 <= N, N >= 1"
         )
     out: np.ndarray = 1.0 - n1 / n
+    return out
+
+
+def _pair_arrays(name: str, pair_counts: np.ndarray, pair_outcomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = np.asarray(pair_counts, dtype=np.int64)
+    d = np.asarray(pair_outcomes, dtype=np.int64)
+    if n.shape != d.shape or n.ndim != 1:
+        raise ValueError(f"{name}: expected two (P,) arrays, got shapes {n.shape} and {d.shape}")
+    bad = np.flatnonzero((d < 1) | (d > n))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"{name}: pair {i} has N = {int(n[i])} and {int(d[i])} outcomes; expected 1 <= outcomes <= N")
+    return n, d
+
+
+def outcome_concentration(pair_counts: np.ndarray, pair_outcomes: np.ndarray) -> float:
+    """The maximum-likelihood concentration α̂ of a Dirichlet process over every pair's outcomes.
+
+    Not a paper equation. Model: each pair's outcomes ``(φ(s'), terminal)`` are draws from a Dirichlet process
+    with one concentration α shared by all pairs, so the ``(i+1)``-th transition of a pair lands on an outcome
+    not seen before with probability ``α/(α + i)``. A pair with ``N`` transitions and ``d`` distinct outcomes has
+    likelihood ``α^d Γ(α)/Γ(α + N)`` (Ewens' sampling formula, up to factors free of α), so α̂ solves
+    ``Σ d / α = Σ_p [ψ(α + N_p) − ψ(α)]``, whose root is unique. Pairs seen once carry no evidence (both sides
+    gain ``1/α``) and are left out. Where no repeated pair shows a second outcome — deterministic dynamics under
+    a φ that separates states — α̂ = 0; where no repeated pair shows an outcome twice, α̂ = ∞.
+
+    Why pooled: :func:`good_turing_coverage` can say nothing about a pair seen once (its one outcome is a
+    singleton, so ``c = 0``), yet the graph's other pairs say how often a pair's next transition is new: never
+    in the gridworld, often on K-bins of a continuous state.
+
+    Args:
+        pair_counts: ``(P,)`` ``N(s, a)`` of each pair, ``>= 1``.
+        pair_outcomes: ``(P,)`` the number of distinct outcomes of each pair (``1 <= d <= N``).
+
+    Returns:
+        α̂ in ``[0, inf]``.
+    """
+    from scipy.special import digamma  # lazy: only this departure needs it
+
+    n, d = _pair_arrays("outcome_concentration", pair_counts, pair_outcomes)
+    repeated = n >= 2
+    n, d = n[repeated].astype(np.float64), d[repeated].astype(np.float64)
+    if not (d >= 2).any():
+        return 0.0
+    if (d == n).all():
+        return math.inf
+    total = float(d.sum())
+
+    def excess(log_alpha: float) -> float:  # Σd/α − Σ[ψ(α+N) − ψ(α)]: decreasing in α, > 0 below the root
+        alpha = math.exp(log_alpha)
+        return total / alpha - float(np.sum(digamma(alpha + n) - digamma(alpha)))
+
+    lo, hi = math.log(1e-12), math.log(1e12)
+    for _ in range(100):  # bisection in log α: deterministic to the last bit, and the root is bracketed
+        mid = 0.5 * (lo + hi)
+        if excess(mid) > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return math.exp(0.5 * (lo + hi))
+
+
+def dirichlet_coverage(pair_counts: np.ndarray, concentration: float) -> np.ndarray:
+    """The Dirichlet process's coverage of each pair's outcomes: ``c(s,a) = N(s,a) / (N(s,a) + α̂)``.
+
+    Not a paper equation. Under :func:`outcome_concentration`'s model, the next transition from a pair with ``N``
+    transitions lands on an outcome already seen with probability ``N/(N + α)``, whatever their split. ``c = 1``
+    for every pair where ``α̂ = 0`` (the gridworld's graphs: the graph acts as in the paper), ``c = 0`` where
+    ``α̂ = ∞``. ``GraphConfig.policy_support_when = "dirichlet"`` lets the graph act at a known state with
+    probability ``c + (1 − c)·s``, as ``"coverage"`` does with :func:`good_turing_coverage`.
+
+    Args:
+        pair_counts: ``(P,)`` ``N(s, a)`` of each pair, ``>= 1``.
+        concentration: α̂ ``>= 0`` (``inf`` allowed).
+
+    Returns:
+        ``(P,)`` float64 in ``[0, 1]``.
+    """
+    n = np.asarray(pair_counts, dtype=np.int64)
+    if n.ndim != 1 or (n < 1).any():
+        raise ValueError(f"dirichlet_coverage: expected (P,) counts >= 1, got shape {n.shape}")
+    if not (concentration >= 0.0):  # also NaN
+        raise ValueError(f"dirichlet_coverage: concentration: expected a value >= 0, got {concentration!r}")
+    if math.isinf(concentration):
+        return np.zeros(len(n))
+    out: np.ndarray = n / (n + concentration)
     return out
 
 

@@ -33,10 +33,12 @@ from shiftrl.graph.embeddings import (
 from shiftrl.graph.equations import (
     _target_first_ratio,
     bellman_backup,
+    dirichlet_coverage,
     empirical_dynamics,
     empirical_dynamics_target_first,
     good_turing_coverage,
     intrinsic_reward,
+    outcome_concentration,
     pair_evidence,
     pair_outcomes,
     self_loop_backup,
@@ -324,6 +326,40 @@ class TransitionGraph:
             owner, edges = self._pair_edges.children(sa[rows])
             singles = np.bincount(owner, weights=self._e_count.data[edges] == 1, minlength=len(rows))
             out[rows] = good_turing_coverage(self._sa_count.data[sa[rows]], singles.astype(np.int64))
+        return out
+
+    def outcome_concentration(self) -> float:
+        """α̂ of a Dirichlet process fitted to every recorded pair's outcomes under p̂ as this graph uses it
+        (:func:`~shiftrl.graph.outcome_concentration`).
+
+        Each pair contributes the transitions p̂ rests on and the outcomes p̂ gives positive probability
+        (:func:`~shiftrl.graph.pair_evidence`, :func:`~shiftrl.graph.pair_outcomes`): with the target override,
+        the target's where the target tried the pair. So α̂ = 0 exactly where :meth:`looks_stochastic` is False, a
+        pair the target contradicts included, and α̂ measures how often the dynamics p̂ stands for give a
+        repeated pair a new outcome.
+        """
+        p = self.n_pairs
+        if p == 0:
+            return 0.0
+        pairs = np.arange(p, dtype=np.int64)
+        owner, edges = self._pair_edges.children(pairs)
+        outcomes = pair_outcomes(self._edge_probs(edges, owner), owner, p)
+        evidence = pair_evidence(self._sa_count.data[:p], self._sa_tcount.data[:p], self.config.target_overrides_source)
+        return outcome_concentration(evidence, outcomes)
+
+    def pair_dirichlet_coverage(self, keys: np.ndarray, actions: np.ndarray, concentration: float) -> np.ndarray:
+        """:func:`~shiftrl.graph.dirichlet_coverage` ``N/(N + α)`` of each ``(φ(s), a)``, float64 ``(B,)`` (NaN where
+        the pair is not recorded). ``N`` is the transitions p̂ rests on (:func:`~shiftrl.graph.pair_evidence`) and
+        ``concentration`` is α, usually :meth:`outcome_concentration`."""
+        sa = self._lookup_pairs(keys, actions)[2]
+        out = np.full(len(sa), np.nan)
+        rows = np.flatnonzero(sa >= 0)
+        if rows.size:
+            pairs = sa[rows]
+            evidence = pair_evidence(
+                self._sa_count.data[pairs], self._sa_tcount.data[pairs], self.config.target_overrides_source
+            )
+            out[rows] = dirichlet_coverage(evidence, concentration)
         return out
 
     def has_pairs(self, keys: np.ndarray, actions: np.ndarray) -> np.ndarray:
