@@ -719,3 +719,48 @@ def test_ours_evidence_uses_eq14_only_where_its_delta_stays_within_the_reward_sc
     assert info["relabel_eq14"] == eq14 and info["relabel_delta_within"] == eq14
     assert info["relabel_delta_abs_median"] == 1.0 and info["relabel_reward_abs_mean"] == reward
     assert isinstance(corrected.correction, Eq14 if eq14 else Bounded)
+
+
+@pytest.mark.parametrize(
+    ("acc", "se", "decisive", "eq14"),
+    [
+        (0.7, 0.01, 1.0, 1.0),  # 0.2 below 0.9 at σ = 0.01: decisive, so eq. 14 although |Δr| exceeds |r|
+        (0.89, 0.01, 0.0, 0.0),  # 0.01 below at σ = 0.01: undecided, so the guard applies and chooses Bounded
+        (0.99, 0.01, 1.0, 0.0),  # decisively above: the bounded correction, guard or not
+    ],
+)
+def test_ours_robust_applies_the_guard_only_where_the_accuracy_is_undecided(
+    acc: float, se: float, decisive: float, eq14: float
+) -> None:
+    # StubClassifier: median |Δr| = 1 against mean |r| 0.5, so ours-evidence's guard would refuse eq. 14 here.
+    source, target = tiny(6, 0.5), tiny(2, 5.0)
+    spec = METHODS["ours-robust"]
+    corrector = SourceCorrector(spec.correction, CorrectionConfig(), source, target, GraphConfig())
+    corrected = corrector(StubClassifier(), {"acc_sa": acc, "acc_sa_se": se})  # type: ignore[arg-type]
+    data, info = corrected.learner_source(target)
+    assert info["relabel_acc_decisive"] == decisive and info["relabel_delta_within"] == 0.0
+    assert info["relabel_eq14"] == eq14 and isinstance(corrected.correction, Eq14 if eq14 else Bounded)
+    if eq14:  # eq. 14 as printed: Δr = 0, −1, −2 added, not centred
+        assert data.rewards.tolist() == [0.5, -0.5, -1.5, 0.5, -0.5, -1.5]
+    # ours-evidence on the same evidence keeps its guard in every iteration and records no decisiveness.
+    evidence = SourceCorrector(METHODS["ours-evidence"].correction, CorrectionConfig(), source, target, GraphConfig())
+    _, info = evidence(StubClassifier(), {"acc_sa": acc, "acc_sa_se": se}).learner_source(target)  # type: ignore[arg-type]
+    assert info["relabel_eq14"] == 0.0 and "relabel_acc_decisive" not in info
+    with pytest.raises(ValueError, match="guard: expected 'always' or 'undecided', got 'never'"):
+        RobustEvidence(guard="never")  # type: ignore[arg-type]
+
+
+def test_ours_robust_is_ours_evidence_with_its_three_changes() -> None:
+    evidence, robust = METHODS["ours-evidence"], METHODS["ours-robust"]
+    assert isinstance(evidence.correction, RobustEvidence) and isinstance(robust.correction, RobustEvidence)
+    assert robust.correction == replace(evidence.correction, overlapping=Eq14(), guard="undecided")
+    assert isinstance(robust.collector, GraphCollector) and isinstance(evidence.collector, GraphCollector)
+    assert dict(robust.collector.overrides) == {
+        **dict(evidence.collector.overrides),
+        "policy_support_when": "dirichlet",
+    }
+    assert robust.data == evidence.data
+    cfg = replace(SMOKE.transfer, method="ours-robust", iterations=1)
+    result = run_transfer(make_source_data(SMOKE, 0), GridWorld("paper:target"), make_target_data(SMOKE, 0), cfg, 0)
+    rows = result.record["iterations"]
+    assert all("relabel_acc_decisive" in row for row in rows) and "graph_coverage_once" in rows[1]

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import ClassVar, Protocol
+from typing import ClassVar, Literal, Protocol
 
 import numpy as np
 
@@ -372,11 +372,19 @@ class RobustEvidence(ByEvidence):
     """σ the accuracy must clear to switch (:data:`EVIDENCE_Z`)."""
     overlapping: SourceCorrection = field(default_factory=lambda: Eq14(centre="median"))
     """The correction where the domains' (s, a) overlap: eq. 14 less its median over the source."""
+    guard: Literal["always", "undecided"] = "always"
+    """When the reward-scale guard applies. ``"always"``: in every iteration (``ours-evidence``). ``"undecided"``:
+    only in an iteration whose accuracy lies within ``z``·σ of ``threshold``, where the accuracy alone does not
+    decide; where it is decisively below, eq. 14 is used whatever its scale (``ours-robust``; docs/method.md, "The
+    reward-scale guard only where the accuracy is undecided"). Each iteration then also records
+    ``relabel_acc_decisive``."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if isinstance(self.z, bool) or not isinstance(self.z, int | float) or not (np.isfinite(self.z) and self.z > 0):
             raise ValueError(f"z: expected a finite value > 0, got {self.z!r}")
+        if self.guard not in ("always", "undecided"):
+            raise ValueError(f"guard: expected 'always' or 'undecided', got {self.guard!r}")
 
     def resolve(self, base: CorrectionConfig) -> RobustEvidence:
         return replace(self, overlapping=self.overlapping.resolve(base), separated=self.separated.resolve(base))
@@ -408,6 +416,11 @@ class RobustEvidence(ByEvidence):
                 relabel_reward_abs_mean=reward_scale,
                 relabel_delta_within=float(within),
             )
+        if self.guard == "undecided":
+            # The accuracy decides alone where it is decisive: the same test as the sticky choice's switch.
+            decisive = bool(abs(acc[-1] - self.threshold) > self.z * sigma[-1])
+            info["relabel_acc_decisive"] = float(decisive)
+            within = within or decisive
         use_eq14 = bool(use[-1]) and within
         chosen = self.overlapping if use_eq14 else self.separated
         return chosen, {"relabel_eq14": float(use_eq14), **info}

@@ -287,6 +287,11 @@ METHODS: dict[str, MethodSpec] = {
     # correction, switching only on decisive evidence (RobustEvidence); the graph acts with probability
     # c + (1 − c)·s from its greedy pair's Good–Turing coverage c, with no global switch (GraphConfig.policy_support_when = "coverage").
     "ours-evidence": _ours(RobustEvidence(), **_COVERAGE_GRAPH, **_CONTINUOUS_ACTIONS),
+    # ours-evidence with the guard only where q_SA's accuracy is undecided, eq. 14 as printed where it is used, and
+    # the graph acting by the coverage pooled over its pairs (docs/method.md, "The reward-scale guard only where").
+    "ours-robust": _ours(
+        RobustEvidence(overlapping=Eq14(), guard="undecided"), **_DIRICHLET_GRAPH, **_CONTINUOUS_ACTIONS
+    ),
     # ours with one of ours-evidence's parts each, to tell which part changes a result: its median-centred eq. 14,
     # or its graph that acts by its p̂'s coverage.
     "ours-centred": _ours(Eq14(centre="median")),
@@ -392,6 +397,11 @@ METHOD_INFO: dict[str, MethodInfo] = {
         "ours-auto, robust: sticky choice, median-centred eq. 14, graph acts by its p̂'s coverage",
         _ROBUST,
     ),
+    "ours-robust": MethodInfo(
+        _EVIDENCE,
+        "ours-evidence: eq. 14 as printed, guarded only while undecided; pooled coverage",
+        _here("The reward-scale guard only where the accuracy is undecided"),
+    ),
     "ours-centred": MethodInfo(_PARTS, "ours with eq. 14 less its median over the source (ours-evidence's)", _ROBUST),
     "ours-coverage": MethodInfo(_PARTS, "ours whose graph acts by its p̂'s coverage (ours-evidence's)", _ROBUST),
     "ours-dirichlet": MethodInfo(
@@ -460,7 +470,7 @@ class TransferConfig:
     ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus, ours-filtered,
     ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
     ours-filtered-absolute-eta, darc-filtered, ours-filtered-defer, ours-filtered-defer-stochastic,
-    ours-filtered-supported, ours-auto, ours-evidence, ours-centred, ours-coverage, ours-dirichlet, ours-supported-dr,
+    ours-filtered-supported, ours-auto, ours-evidence, ours-robust, ours-centred, ours-coverage, ours-dirichlet, ours-supported-dr,
     darc-supported-dr, h2o."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
