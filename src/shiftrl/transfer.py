@@ -470,8 +470,8 @@ class TransferConfig:
     ours-printed-graph, ours-no-untried, ours-loop-bonus, ours-stale-loops, ours-count-bonus, ours-filtered,
     ours-filtered-no-filter, ours-filtered-eq14, ours-filtered-standardized, ours-filtered-clipped,
     ours-filtered-absolute-eta, darc-filtered, ours-filtered-defer, ours-filtered-defer-stochastic,
-    ours-filtered-supported, ours-auto, ours-evidence, ours-robust, ours-centred, ours-coverage, ours-dirichlet, ours-supported-dr,
-    darc-supported-dr, h2o."""
+    ours-filtered-supported, ours-auto, ours-evidence, ours-robust, ours-centred, ours-coverage, ours-dirichlet,
+    ours-supported-dr, darc-supported-dr, h2o."""
     iterations: int = 10
     """Data-collection iterations K (Algorithm 2 line 3)."""
     steps_per_iteration: int = 1000
