@@ -304,20 +304,15 @@ class GraphBehaviourPolicy:
             self.graph.backup_vertices(keys)  # act on fresh values (GraphConfig.backup_before_acting)
         greedy, found = self.graph.greedy_actions(keys, self.rng)
         veto_when = self.graph.config.policy_support_when
-        if veto_when in ("coverage", "dirichlet") and found.any():
-            self._act_by_coverage(obs, keys, greedy, found)
-        # The global veto: "always", or "stochastic" while p̂ shows noise (the coverage rules act per pair above).
-        # Asked only where a veto can apply, so looks_stochastic() runs exactly when it did before "dirichlet".
-        can_veto = self._probabilities is not None or (
-            self._log_density is not None and self.action_embedding is not None
-        )
-        global_veto = (
-            can_veto
-            and found.any()
-            and veto_when != "coverage"
-            and veto_when != "dirichlet"
-            and self.graph.rule_applies(veto_when)
-        )
+        if veto_when not in ("always", "stochastic"):  # "coverage", "dirichlet": per greedy pair, no global veto
+            if found.any():
+                self._act_by_coverage(obs, keys, greedy, found)
+            global_veto = False
+        else:  # asked only where a veto can apply, so looks_stochastic() runs exactly where it always did
+            can_veto = self._probabilities is not None or (
+                self._log_density is not None and self.action_embedding is not None
+            )
+            global_veto = can_veto and bool(found.any()) and self.graph.rule_applies(veto_when)
         if self._probabilities is not None and global_veto:
             # GraphConfig.policy_support: the learned policy vetoes greedy actions it gives too little probability.
             rows = np.flatnonzero(found)

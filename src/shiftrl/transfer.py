@@ -49,7 +49,7 @@ from shiftrl.correction_maths import CorrectionConfig
 from shiftrl.data import Policy, TransitionDataset, collect
 from shiftrl.envs.pool import EnvPool
 from shiftrl.evaluation import LAST_STD_SUFFIX, evaluate, last_iterations_std, longest_run, per_thousand, record_float
-from shiftrl.graph import SAFE_COLLECTION, ActionEmbedding, Embedding, GraphConfig, TransitionGraph, dirichlet_coverage
+from shiftrl.graph import SAFE_COLLECTION, ActionEmbedding, Embedding, GraphConfig, TransitionGraph
 from shiftrl.learners import AWACConfig, BCConfig, BCLearner, IQLConfig, OfflineLearner, make_learner
 
 __all__ = [
@@ -838,9 +838,7 @@ class _RunLog:
             if policy.graph.config.policy_support > 0:  # only then: older records stay byte-identical
                 self.pending["graph_vetoed_steps"] = policy.n_vetoed_steps
             if policy.concentration is not None:  # "dirichlet" only: c of a pair seen once, 1/(1 + α̂), finite
-                self.pending["graph_coverage_once"] = record_float(
-                    float(dirichlet_coverage(np.ones(1), policy.concentration)[0])
-                )
+                self.pending["graph_coverage_once"] = record_float(1.0 / (1.0 + policy.concentration))
             if policy.graph.config.policy_support_when in ("coverage", "dirichlet"):  # only then, likewise
                 self.pending["graph_steps"] = policy.n_graph_steps
                 self.pending["graph_unsupported_steps"] = policy.n_unsupported_steps

@@ -173,18 +173,6 @@ def good_turing_coverage(pair_counts: np.ndarray, pair_singletons: np.ndarray) -
     return out
 
 
-def _pair_arrays(name: str, pair_counts: np.ndarray, pair_outcomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = np.asarray(pair_counts, dtype=np.int64)
-    d = np.asarray(pair_outcomes, dtype=np.int64)
-    if n.shape != d.shape or n.ndim != 1:
-        raise ValueError(f"{name}: expected two (P,) arrays, got shapes {n.shape} and {d.shape}")
-    bad = np.flatnonzero((d < 1) | (d > n))
-    if bad.size:
-        i = int(bad[0])
-        raise ValueError(f"{name}: pair {i} has N = {int(n[i])} and {int(d[i])} outcomes; expected 1 <= outcomes <= N")
-    return n, d
-
-
 def outcome_concentration(pair_counts: np.ndarray, pair_outcomes: np.ndarray) -> float:
     """The maximum-likelihood concentration α̂ of a Dirichlet process over every pair's outcomes.
 
@@ -209,7 +197,16 @@ def outcome_concentration(pair_counts: np.ndarray, pair_outcomes: np.ndarray) ->
     """
     from scipy.special import digamma  # lazy: only this departure needs it
 
-    n, d = _pair_arrays("outcome_concentration", pair_counts, pair_outcomes)
+    n = np.asarray(pair_counts, dtype=np.int64)
+    d = np.asarray(pair_outcomes, dtype=np.int64)
+    if n.shape != d.shape or n.ndim != 1:
+        raise ValueError(f"outcome_concentration: expected two (P,) arrays, got shapes {n.shape} and {d.shape}")
+    bad = np.flatnonzero((d < 1) | (d > n))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(
+            f"outcome_concentration: pair {i} has N = {int(n[i])} and {int(d[i])} outcomes; expected 1 <= outcomes <= N"
+        )
     repeated = n >= 2
     n, d = n[repeated].astype(np.float64), d[repeated].astype(np.float64)
     if not (d >= 2).any():
